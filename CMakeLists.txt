@@ -1,0 +1,44 @@
+cmake_minimum_required(VERSION 3.20)
+project(culm VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "build type" FORCE)
+endif()
+
+set(CULM_BACKEND "openmp" CACHE STRING "execution backend: serial, openmp or kokkos")
+set_property(CACHE CULM_BACKEND PROPERTY STRINGS serial openmp kokkos)
+option(CULM_WERROR "treat warnings as errors" OFF)
+option(CULM_TESTS "build the test suite" ON)
+
+set(CULM_WARNINGS -Wall -Wextra -Wshadow)
+if(CULM_WERROR)
+  list(APPEND CULM_WARNINGS -Werror)
+endif()
+
+# git hash for --version
+execute_process(COMMAND git rev-parse --short=12 HEAD
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CULM_GIT_HASH
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT CULM_GIT_HASH)
+  set(CULM_GIT_HASH "unknown")
+endif()
+
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(toml11 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(Boost REQUIRED)
+
+add_subdirectory(backends)
+add_subdirectory(kernels)
+add_subdirectory(core)
+add_subdirectory(calib)
+add_subdirectory(cli)
+add_subdirectory(bench)
+if(CULM_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,295 @@
+#pragma once
+/// \file backend.hpp
+/// The execution layer: Kokkos' verbs and meaning (parallel_for, parallel_reduce,
+/// parallel_scan, fence, arrays with host mirrors) over three implementations:
+/// serial loops, OpenMP loops, and a thin adapter over Kokkos. Kernels written against
+/// this header compile unchanged on each. Nothing physical lives here.
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+#include <algorithm>
+#include <limits>
+
+#include "culm/config.hpp"
+
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+#include <Kokkos_Core.hpp>
+#define CULM_INLINE KOKKOS_INLINE_FUNCTION
+#define CULM_LAMBDA KOKKOS_LAMBDA
+#else
+#define CULM_INLINE inline
+#define CULM_LAMBDA [=]
+#endif
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP || defined(_OPENMP)
+#include <omp.h>
+#endif
+
+namespace culm::backend {
+
+using Index = std::int64_t;
+
+/// Backend name as configured ("serial", "openmp", "kokkos").
+inline const char* name() { return CULM_BACKEND_NAME; }
+
+/// Threads the execution space uses for parallel_for.
+inline int concurrency() {
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  return omp_get_max_threads();
+#elif CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  return Kokkos::DefaultExecutionSpace::concurrency();
+#else
+  return 1;
+#endif
+}
+
+/// Set the thread count of the execution space (OpenMP only; others ignore it).
+inline void set_threads(int n) {
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  if (n > 0) omp_set_num_threads(n);
+#else
+  (void)n;
+#endif
+}
+
+/// Initialises and finalises the execution space (Kokkos needs it; the others do nothing).
+struct ScopeGuard {
+  ScopeGuard(int& argc, char** argv) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    if (!Kokkos::is_initialized()) { Kokkos::initialize(argc, argv); owner_ = true; }
+#else
+    (void)argc; (void)argv;
+#endif
+  }
+  ~ScopeGuard() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    if (owner_) Kokkos::finalize();
+#endif
+  }
+  ScopeGuard(const ScopeGuard&) = delete;
+  ScopeGuard& operator=(const ScopeGuard&) = delete;
+ private:
+  bool owner_ = false;
+};
+
+inline void fence() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::fence();
+#endif
+}
+
+/// parallel_for(label, n, f): f(i) for i in [0, n).
+template <class F>
+void parallel_for(const char* label, Index n, const F& f) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::parallel_for(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f);
+#elif CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  (void)label;
+#pragma omp parallel for schedule(static)
+  for (Index i = 0; i < n; ++i) f(i);
+#else
+  (void)label;
+  for (Index i = 0; i < n; ++i) f(i);
+#endif
+}
+
+/// Reducer tags with Kokkos' names. Max and min are exact in any order; Sum of
+/// floating-point values is not: use deterministic_sum where results must not depend
+/// on the thread count.
+template <class T> struct Max { T& ref; explicit Max(T& r) : ref(r) {} };
+template <class T> struct Min { T& ref; explicit Min(T& r) : ref(r) {} };
+template <class T> struct Sum { T& ref; explicit Sum(T& r) : ref(r) {} };
+
+namespace detail {
+template <class T> struct MaxOp { static T init() { return std::numeric_limits<T>::lowest(); } static void join(T& a, const T& b) { if (b > a) a = b; } };
+template <class T> struct MinOp { static T init() { return std::numeric_limits<T>::max(); } static void join(T& a, const T& b) { if (b < a) a = b; } };
+template <class T> struct SumOp { static T init() { return T(0); } static void join(T& a, const T& b) { a += b; } };
+
+template <class Op, class T, class F>
+void native_reduce(Index n, const F& f, T& result) {
+  T total = Op::init();
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+#pragma omp parallel
+  {
+    T local = Op::init();
+#pragma omp for schedule(static) nowait
+    for (Index i = 0; i < n; ++i) f(i, local);
+#pragma omp critical(culm_reduce)
+    Op::join(total, local);
+  }
+#else
+  for (Index i = 0; i < n; ++i) f(i, total);
+#endif
+  result = total;
+}
+}  // namespace detail
+
+/// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc.
+template <class F, class T>
+void parallel_reduce(const char* label, Index n, const F& f, Max<T> r) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Max<T>(r.ref));
+#else
+  (void)label; detail::native_reduce<detail::MaxOp<T>>(n, f, r.ref);
+#endif
+}
+template <class F, class T>
+void parallel_reduce(const char* label, Index n, const F& f, Min<T> r) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Min<T>(r.ref));
+#else
+  (void)label; detail::native_reduce<detail::MinOp<T>>(n, f, r.ref);
+#endif
+}
+template <class F, class T>
+void parallel_reduce(const char* label, Index n, const F& f, Sum<T> r) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Sum<T>(r.ref));
+#else
+  (void)label; detail::native_reduce<detail::SumOp<T>>(n, f, r.ref);
+#endif
+}
+
+/// parallel_scan(label, n, f): f(i, update, final) as in Kokkos (exclusive prefix in
+/// `update` when final is true). Integer scans only need this to be exact.
+template <class F, class T>
+void parallel_scan(const char* label, Index n, const F& f, T& total) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::parallel_scan(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, total);
+#else
+  (void)label;
+  // The scans here are over counts (cheap next to the work they index): serial is exact
+  // and leaves no thread-count dependence.
+  T acc = T(0);
+  for (Index i = 0; i < n; ++i) f(i, acc, true);
+  total = acc;
+#endif
+}
+
+/// Sum of f(i) over [0, n) whose rounding does not depend on the thread count: fixed
+/// blocks of 512 summed in parallel, then the block sums in order.
+template <class T, class F>
+T deterministic_sum(const char* label, Index n, const F& f) {
+  constexpr Index block = 512;
+  const Index nb = (n + block - 1) / block;
+  std::vector<T> partial(static_cast<std::size_t>(nb), T(0));
+  T* p = partial.data();
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  // host-side reduction over host-accessible data
+  (void)label;
+  for (Index b = 0; b < nb; ++b) {
+#else
+  (void)label;
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+#pragma omp parallel for schedule(static)
+#endif
+  for (Index b = 0; b < nb; ++b) {
+#endif
+    T s = T(0);
+    const Index e = std::min(n, (b + 1) * block);
+    for (Index i = b * block; i < e; ++i) s += f(i);
+    p[b] = s;
+  }
+  T total = T(0);
+  for (Index b = 0; b < nb; ++b) total += p[b];
+  return total;
+}
+
+/// A light, trivially copyable handle to an array in the execution space: what kernels
+/// capture. (i) access; no ownership.
+template <class T>
+struct Span {
+  T* ptr = nullptr;
+  Index n = 0;
+  CULM_INLINE T& operator()(Index i) const { return ptr[i]; }
+  CULM_INLINE Index size() const { return n; }
+};
+
+/// An owning array in the execution space with a host mirror. On host-memory backends
+/// (serial, openmp, Kokkos Serial/OpenMP) the mirror is the same memory and the syncs do
+/// nothing; on a device Kokkos build they copy.
+template <class T>
+class Array {
+ public:
+  Array() = default;
+  explicit Array(Index n) { resize(n); }
+  void resize(Index n) {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    if (view_.extent(0) == static_cast<std::size_t>(n)) return;
+    Kokkos::resize(view_, static_cast<std::size_t>(n));
+    mirror_ = Kokkos::create_mirror_view(view_);
+#else
+    data_.resize(static_cast<std::size_t>(n));
+#endif
+  }
+  Index size() const {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    return static_cast<Index>(view_.extent(0));
+#else
+    return static_cast<Index>(data_.size());
+#endif
+  }
+  /// Execution-space handle.
+  Span<T> span() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    return Span<T>{view_.data(), size()};
+#else
+    return Span<T>{data_.data(), size()};
+#endif
+  }
+  Span<const T> span() const {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    return Span<const T>{view_.data(), size()};
+#else
+    return Span<const T>{data_.data(), size()};
+#endif
+  }
+  /// Host mirror (valid after to_host on device builds).
+  T* host() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    return mirror_.data();
+#else
+    return data_.data();
+#endif
+  }
+  const T* host() const {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    return mirror_.data();
+#else
+    return data_.data();
+#endif
+  }
+  T& operator[](Index i) { return host()[i]; }
+  const T& operator[](Index i) const { return host()[i]; }
+  void to_host() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    Kokkos::deep_copy(mirror_, view_);
+#endif
+  }
+  void to_device() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+    Kokkos::deep_copy(view_, mirror_);
+#endif
+  }
+  void fill(const T& v) { std::fill(host(), host() + size(), v); to_device(); }
+  void assign(const std::vector<T>& v) {
+    resize(static_cast<Index>(v.size()));
+    std::copy(v.begin(), v.end(), host());
+    to_device();
+  }
+  std::vector<T> to_vector() {
+    to_host();
+    return std::vector<T>(host(), host() + size());
+  }
+  std::size_t bytes() const { return static_cast<std::size_t>(size()) * sizeof(T); }
+
+ private:
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  Kokkos::View<T*> view_{"culm::Array", 0};
+  typename Kokkos::View<T*>::HostMirror mirror_ = Kokkos::create_mirror_view(view_);
+#else
+  std::vector<T> data_;
+#endif
+};
+
+}  // namespace culm::backend

@@ -1,0 +1,97 @@
+#pragma once
+/// \file math.hpp
+/// Small vector math usable inside kernels on every backend: Vec3, Quat, and the
+/// functions kernels need, mapped onto Kokkos:: or std:: as the backend requires.
+#include <cmath>
+#include "backends/backend.hpp"
+
+namespace culm::math {
+
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+using Kokkos::sqrt; using Kokkos::fabs; using Kokkos::log; using Kokkos::pow;
+using Kokkos::sin; using Kokkos::cos; using Kokkos::exp;
+#else
+using std::sqrt; using std::fabs; using std::log; using std::pow;
+using std::sin; using std::cos; using std::exp;
+#endif
+
+constexpr double pi = 3.14159265358979323846;
+
+template <class T> CULM_INLINE T min(T a, T b) { return a < b ? a : b; }
+template <class T> CULM_INLINE T max(T a, T b) { return a > b ? a : b; }
+template <class T> CULM_INLINE T clamp(T v, T lo, T hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+struct Vec3 {
+  double x = 0, y = 0, z = 0;
+  CULM_INLINE double& operator[](int d) { return d == 0 ? x : (d == 1 ? y : z); }
+  CULM_INLINE double operator[](int d) const { return d == 0 ? x : (d == 1 ? y : z); }
+};
+
+CULM_INLINE Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+CULM_INLINE Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+CULM_INLINE Vec3 operator-(Vec3 a) { return {-a.x, -a.y, -a.z}; }
+CULM_INLINE Vec3 operator*(double s, Vec3 a) { return {s * a.x, s * a.y, s * a.z}; }
+CULM_INLINE Vec3 operator*(Vec3 a, double s) { return {s * a.x, s * a.y, s * a.z}; }
+CULM_INLINE Vec3 operator/(Vec3 a, double s) { return {a.x / s, a.y / s, a.z / s}; }
+CULM_INLINE Vec3& operator+=(Vec3& a, Vec3 b) { a.x += b.x; a.y += b.y; a.z += b.z; return a; }
+CULM_INLINE Vec3& operator-=(Vec3& a, Vec3 b) { a.x -= b.x; a.y -= b.y; a.z -= b.z; return a; }
+CULM_INLINE Vec3& operator*=(Vec3& a, double s) { a.x *= s; a.y *= s; a.z *= s; return a; }
+CULM_INLINE double dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+CULM_INLINE Vec3 cross(Vec3 a, Vec3 b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+CULM_INLINE double norm2(Vec3 a) { return dot(a, a); }
+CULM_INLINE double norm(Vec3 a) { return sqrt(dot(a, a)); }
+/// Unit vector of a; the zero vector stays zero.
+CULM_INLINE Vec3 unit(Vec3 a) {
+  const double l = norm(a);
+  return l > 0 ? a / l : Vec3{0, 0, 0};
+}
+/// Some unit vector perpendicular to a (a != 0).
+CULM_INLINE Vec3 any_perpendicular(Vec3 a) {
+  const Vec3 t = fabs(a.x) < 0.9 * norm(a) ? Vec3{1, 0, 0} : Vec3{0, 1, 0};
+  return unit(cross(a, t));
+}
+
+/// Unit quaternion (w, x, y, z) rotating body to world.
+struct Quat {
+  double w = 1, x = 0, y = 0, z = 0;
+};
+CULM_INLINE Quat operator*(Quat a, Quat b) {
+  return {a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z,
+          a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
+          a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
+          a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
+}
+CULM_INLINE Quat normalized(Quat q) {
+  const double l = sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
+  return {q.w / l, q.x / l, q.y / l, q.z / l};
+}
+/// world = R(q) body
+CULM_INLINE Vec3 rotate(Quat q, Vec3 v) {
+  const Vec3 u{q.x, q.y, q.z};
+  const Vec3 t = 2.0 * cross(u, v);
+  return v + q.w * t + cross(u, t);
+}
+/// body = R(q)^T world
+CULM_INLINE Vec3 rotate_inv(Quat q, Vec3 v) { return rotate(Quat{q.w, -q.x, -q.y, -q.z}, v); }
+/// Quaternion of a rotation by |axis_angle| about axis_angle.
+CULM_INLINE Quat from_rotation_vector(Vec3 r) {
+  const double a = norm(r);
+  if (a < 1e-300) return Quat{1, 0, 0, 0};
+  const double s = sin(0.5 * a) / a;
+  return Quat{cos(0.5 * a), s * r.x, s * r.y, s * r.z};
+}
+/// Quaternion turning unit vector a onto unit vector b (shortest arc).
+CULM_INLINE Quat from_two_vectors(Vec3 a, Vec3 b) {
+  a = unit(a); b = unit(b);
+  const double c = dot(a, b);
+  if (c < -1.0 + 1e-14) {
+    const Vec3 p = any_perpendicular(a);
+    return Quat{0, p.x, p.y, p.z};
+  }
+  const Vec3 ax = cross(a, b);
+  return normalized(Quat{1.0 + c, ax.x, ax.y, ax.z});
+}
+
+}  // namespace culm::math

@@ -1,0 +1,170 @@
+// culm: the command line. Argument parsing and subcommands only; the work is in core/ and calib/.
+#include <cmath>
+#include <cstdio>
+#include <functional>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "backends/backend.hpp"
+#include "calib/cli_commands.hpp"
+#include "core/bend.hpp"
+#include "core/check.hpp"
+#include "core/json.hpp"
+#include "core/run.hpp"
+#include "culm/config.hpp"
+
+namespace {
+
+struct Common {
+  std::string deck;
+  std::string out = "out";
+  std::vector<std::string> set;
+  int threads = 0;
+  long seed = -1;
+  bool json = false, quiet = false;
+};
+
+void add_common(CLI::App* c, Common& o, bool with_out = true) {
+  c->add_option("deck", o.deck, "deck file (TOML)")->required();
+  if (with_out) c->add_option("--out", o.out, "output folder (default: out)");
+  c->add_option("--set", o.set, "override a deck key: KEY=VALUE (dotted path), repeatable");
+  c->add_option("--threads", o.threads, "threads (default: all cores)")->check(CLI::Range(1, 4096));
+  c->add_option("--seed", o.seed, "random seed (replicates differ only by it)")->check(CLI::Range(0L, 2147483647L));
+  c->add_flag("--json", o.json, "print a one-line JSON summary as the last line");
+  c->add_flag("--quiet", o.quiet, "no progress");
+}
+
+culm::RunOptions run_options(const Common& o) {
+  culm::RunOptions r;
+  r.out_dir = o.out;
+  r.threads = o.threads;
+  r.quiet = o.quiet;
+  r.seed = o.seed;
+  return r;
+}
+
+int guarded(const std::function<int()>& f) {
+  try {
+    return f();
+  } catch (const culm::DeckError& e) {
+    std::cerr << "culm: bad input: " << e.what() << "\n";
+    return 2;
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "culm: bad input: " << e.what() << "\n";
+    return 2;
+  } catch (const culm::NumericalError& e) {
+    std::cerr << "culm: " << e.what() << "\n";
+    return 3;
+  } catch (const std::exception& e) {
+    std::cerr << "culm: error: " << e.what() << "\n";
+    return 1;
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  culm::backend::ScopeGuard guard(argc, argv);
+  CLI::App app{"culm: DEM for bonded sphero-cylinder stalk models"};
+  app.require_subcommand(0, 1);
+  bool version = false;
+  app.add_flag("--version", version, "print version, git hash and backend");
+
+  Common run_o, bend_o, check_o, doe_o, cal_o;
+  auto* run = app.add_subcommand("run", "run a scene deck: particles, geometries with motion, bonds, output");
+  add_common(run, run_o);
+  auto* bend = app.add_subcommand("bend", "four-point bending of one sample; prints F_B and where it occurred");
+  add_common(bend, bend_o);
+  auto* check = app.add_subcommand("check", "validate and resolve a deck, print derived quantities, run nothing");
+  add_common(check, check_o, false);
+  auto* doe = app.add_subcommand("doe", "a batch of bending runs from a design; results.csv");
+  add_common(doe, doe_o);
+  int doe_workers = 0;
+  doe->add_option("--workers", doe_workers, "concurrent runs (default: all cores)")->check(CLI::Range(1, 4096));
+  auto* cal = app.add_subcommand("calibrate", "screening, effect analysis and steepest ascent; report.md");
+  add_common(cal, cal_o);
+  int cal_workers = 0;
+  cal->add_option("--workers", cal_workers, "concurrent runs (default: all cores)")->check(CLI::Range(1, 4096));
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);
+    return rc == 0 ? 0 : 2;
+  }
+  if (version) {
+    std::cout << "culm " << CULM_VERSION << " (git " << CULM_GIT_HASH << ", backend " << CULM_BACKEND_NAME << ")\n";
+    return 0;
+  }
+
+  if (*run) {
+    return guarded([&] {
+      culm::backend::set_threads(run_o.threads);
+      culm::Deck deck = culm::Deck::load(run_o.deck, run_o.set);
+      const culm::RunSummary r = culm::run_scene(deck, run_options(run_o));
+      if (!run_o.quiet || !run_o.json) {
+        std::printf("ran %lld steps of %.3g s (t = %.6g s) with %lld elements, %lld bonds (%lld broken) in %.2f s: %.3g element-steps/s\n",
+                    static_cast<long long>(r.steps), r.dt, r.sim_time, static_cast<long long>(r.elements),
+                    static_cast<long long>(r.bonds), static_cast<long long>(r.broken_tension + r.broken_shear),
+                    r.wall_s, r.element_steps_per_s);
+        if (!r.result.empty()) std::printf("wrote %s\n", r.result.string().c_str());
+      }
+      if (run_o.json) {
+        culm::Json j;
+        j.num("steps", r.steps).num("dt", r.dt).num("time", r.sim_time).num("elements", r.elements)
+            .num("bonds", r.bonds).num("bonds_broken", r.broken_tension + r.broken_shear)
+            .num("bonds_broken_tension", r.broken_tension).num("bonds_broken_shear", r.broken_shear)
+            .num("kinetic_energy_J", r.kinetic_energy).num("wall_s", r.wall_s)
+            .num("element_steps_per_s", r.element_steps_per_s).num("bytes", static_cast<double>(r.bytes))
+            .str("result", r.result.string()).str("backend", culm::backend::name())
+            .num("threads", culm::backend::concurrency());
+        std::cout << j.line() << "\n";
+      }
+      return 0;
+    });
+  }
+  if (*bend) {
+    return guarded([&] {
+      culm::backend::set_threads(bend_o.threads);
+      culm::Deck deck = culm::Deck::load(bend_o.deck, bend_o.set);
+      const culm::BendResult r = culm::run_bend(deck, run_options(bend_o));
+      std::printf("F_B = %.2f N at %.3f mm deflection (%s sample, %lld elements, %lld bonds, %lld broken: %lld tension, %lld shear; %d piece%s)\n",
+                  r.F_max_N, r.deflection_at_max_mm, r.sample_kind.c_str(), static_cast<long long>(r.elements),
+                  static_cast<long long>(r.bonds), static_cast<long long>(r.broken_tension + r.broken_shear),
+                  static_cast<long long>(r.broken_tension), static_cast<long long>(r.broken_shear), r.pieces,
+                  r.pieces == 1 ? "" : "s");
+      std::printf("%lld steps of %.3g s in %.1f s: %.3g element-steps/s\n", static_cast<long long>(r.steps), r.dt,
+                  r.wall_s, r.element_steps_per_s);
+      if (!r.result.empty()) std::printf("wrote %s, curve.csv\n", r.result.string().c_str());
+      if (bend_o.json) std::cout << culm::bend_json(r).line() << "\n";
+      return 0;
+    });
+  }
+  if (*check) {
+    return guarded([&] {
+      culm::Deck deck = culm::Deck::load(check_o.deck, check_o.set);
+      const culm::CheckReport rep = culm::check_deck(deck, check_o.seed);
+      std::cout << rep.text;
+      if (check_o.json) std::cout << rep.json.line() << "\n";
+      return 0;
+    });
+  }
+  if (*doe) {
+    return guarded([&] {
+      culm::Deck deck = culm::Deck::load(doe_o.deck, doe_o.set);
+      return culm::calib::cmd_doe(deck, doe_o.out, doe_workers, doe_o.quiet, doe_o.json);
+    });
+  }
+  if (*cal) {
+    return guarded([&] {
+      culm::Deck deck = culm::Deck::load(cal_o.deck, cal_o.set);
+      return culm::calib::cmd_calibrate(deck, cal_o.out, cal_workers, cal_o.quiet, cal_o.json);
+    });
+  }
+  std::cout << app.help();
+  return 0;
+}

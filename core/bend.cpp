@@ -1,0 +1,260 @@
+#include "core/bend.hpp"
+
+#include <cmath>
+#include <numeric>
+#include <random>
+
+namespace culm {
+using namespace math;
+
+void build_bend(Deck& deck, Simulation& sim, BendSetup& setup, long seed_override) {
+  read_physics(deck, sim, setup.physics, false);
+  Section root(deck, deck.root, "");
+  for (const char* k : {"simulation", "materials", "contacts", "bonds", "output"}) root.accept(k);
+  if (seed_override >= 0) setup.physics.seed = static_cast<std::uint64_t>(seed_override);
+  {
+    Section s = root.sub("sample");
+    setup.kind = s.text("kind", "internode", {"internode", "node"});
+    setup.rings = static_cast<int>(s.integer("rings", 11, 1, 100000));
+    setup.node_index = static_cast<int>(s.integer("node_ring", setup.kind == "node" ? setup.rings / 2 : -1, -1, setup.rings - 1));
+    if (setup.kind == "internode" && setup.node_index >= 0) s.fail("node_ring", "an internode sample has no node ring: expected -1");
+    if (setup.kind == "node" && setup.node_index < 0) s.fail("node_ring", "a node sample needs a ring index in [0, rings)");
+    StalkGeometry& g = setup.geometry;
+    g.internode_radius = 0.5 * s.number("internode_diameter", 1.54e-3, Range::positive());
+    g.node_radius = 0.5 * s.number("node_diameter", 1.58e-3, Range::positive());
+    g.element_length = s.number("element_length", 10e-3, Range::positive());
+    if (g.element_length < 2 * std::max(g.internode_radius, g.node_radius))
+      s.fail("element_length", "expected a tip-to-tip length >= the element diameter");
+    const std::string rot = s.text("rotation", "random", {"random", "fixed"});
+    const double phi_fixed = s.number("phi0_deg", 0.0, Range::closed(0, 360));
+    s.done();
+    if (rot == "random") {
+      std::mt19937_64 rng(setup.physics.seed);
+      std::uniform_real_distribution<double> U(0.0, 30.0);
+      setup.phi0 = U(rng) * pi / 180.0;
+    } else {
+      setup.phi0 = phi_fixed * pi / 180.0;
+    }
+  }
+  {
+    Section s = root.sub("bending");
+    BendingRig& r = setup.rig;
+    r.support_span = s.number("support_span", r.support_span, Range::positive());
+    r.loading_span = s.number("loading_span", r.support_span / 3.0, Range::positive());
+    if (r.loading_span >= r.support_span) s.fail("loading_span", "expected a loading span shorter than the support span");
+    r.roller_radius = s.number("roller_radius", r.roller_radius, Range::positive());
+    r.roller_length = s.number("roller_length", r.roller_length, Range::positive());
+    r.speed = s.number("speed", r.speed, Range::positive());
+    r.stroke = s.number("stroke", r.stroke, Range::positive());
+    r.settle_time = s.number("settle_time", r.settle_time, Range::nonnegative());
+    r.gap = s.number("gap", r.gap, Range::nonnegative());
+    r.contact_force = s.number("contact_force", r.contact_force, Range::positive());
+    r.smoothing = s.number("smoothing", r.smoothing, Range::nonnegative());
+    r.sample_spacing = s.number("sample_spacing", r.sample_spacing, Range::positive());
+    s.done();
+  }
+  root.done();
+  const int tA = sim.tables.find("internode"), tB = sim.tables.find("node"), tS = sim.tables.find("steel");
+  if (tA < 0) throw DeckError(deck.file + ": materials: a bending deck needs [materials.internode]");
+  if (tS < 0) throw DeckError(deck.file + ": materials: a bending deck needs [materials.steel] for the rollers");
+  if (setup.kind == "node" && tB < 0) throw DeckError(deck.file + ": materials: a node sample needs [materials.node]");
+  setup.geometry.internode_type = tA;
+  setup.geometry.node_type = tB >= 0 ? tB : tA;
+  const double L = setup.geometry.element_length;
+  if (setup.rig.support_span >= setup.rings * L)
+    throw DeckError(deck.file + ": bending.support_span: expected a span shorter than the sample (" +
+                    std::to_string(setup.rings * L) + " m)");
+  for (const RingSpec& r : sample_rings(setup.rings, setup.node_index, L, setup.phi0))
+    add_ring(sim, setup.geometry, r);
+  // sample extent in z
+  double zlo = 1e300, zhi = -1e300;
+  for (Index k = 0; k < sim.particles.size(); ++k) {
+    zlo = std::min(zlo, sim.particles.x[k].z - sim.particles.radius[k]);
+    zhi = std::max(zhi, sim.particles.x[k].z + sim.particles.radius[k]);
+  }
+  const BendingRig& r = setup.rig;
+  auto roller = [&](const char* name, double x, double z, bool loading) {
+    Geometry g;
+    g.kind = Geometry::Roller;
+    g.name = name;
+    g.type = tS;
+    g.origin = Vec3{x, 0, z};
+    g.dir = Vec3{0, 1, 0};
+    g.radius = r.roller_radius;
+    g.length = r.roller_length;
+    if (loading) {
+      g.velocity = Vec3{0, 0, -r.speed};
+      g.move_start = r.settle_time;
+    }
+    sim.geometries.push_back(g);
+  };
+  roller("support_left", -0.5 * r.support_span, zlo - r.roller_radius, false);
+  roller("support_right", 0.5 * r.support_span, zlo - r.roller_radius, false);
+  roller("load_left", -0.5 * r.loading_span, zhi + r.gap + r.roller_radius, true);
+  roller("load_right", 0.5 * r.loading_span, zhi + r.gap + r.roller_radius, true);
+  finish_physics(deck, sim, setup.physics);
+}
+
+void smooth_and_max(const std::vector<double>& w, const std::vector<double>& f, int window, double stroke,
+                    std::vector<double>& smoothed, double& fmax, double& w_at_max) {
+  const int n = static_cast<int>(f.size());
+  smoothed.assign(f.size(), 0.0);
+  const int h = std::max(0, window / 2);
+  fmax = 0;
+  w_at_max = 0;
+  for (int k = 0; k < n; ++k) {
+    const int a = std::max(0, k - h), b = std::min(n - 1, k + h);
+    double s = 0;
+    for (int m = a; m <= b; ++m) s += f[m];
+    smoothed[k] = s / (b - a + 1);
+    if (w[k] <= stroke * (1 + 1e-9) && smoothed[k] > fmax) { fmax = smoothed[k]; w_at_max = w[k]; }
+  }
+}
+
+namespace {
+int count_pieces(Simulation& sim) {
+  const Index n = sim.particles.size();
+  std::vector<Index> parent(static_cast<std::size_t>(n));
+  std::iota(parent.begin(), parent.end(), 0);
+  auto findp = [&](Index a) {
+    while (parent[a] != a) { parent[a] = parent[parent[a]]; a = parent[a]; }
+    return a;
+  };
+  sim.bonds.to_host();
+  for (Index k = 0; k < sim.bonds.size(); ++k)
+    if (sim.bonds.status[k] == kernels::kBondIntact) parent[findp(sim.bonds.i[k])] = findp(sim.bonds.j[k]);
+  int pieces = 0;
+  for (Index k = 0; k < n; ++k) pieces += findp(k) == k;
+  return pieces;
+}
+}  // namespace
+
+BendResult run_bend(Deck& deck, const RunOptions& opt) {
+  Simulation sim;
+  BendSetup setup;
+  build_bend(deck, sim, setup, opt.seed);
+  sim.initialize();
+  const BendingRig& rig = setup.rig;
+  const double dt = sim.dt();
+  const std::int64_t settle_steps = static_cast<std::int64_t>(std::llround(rig.settle_time / dt));
+  const std::int64_t sample_every = std::max<std::int64_t>(1, std::llround(rig.sample_spacing / rig.speed / dt));
+  // longest run: settle, the gap plus 5 mm to find first contact, then the stroke
+  const double max_travel = rig.gap + 5e-3 + rig.stroke;
+  const std::int64_t max_steps = settle_steps + static_cast<std::int64_t>(std::ceil(max_travel / rig.speed / dt));
+  const std::int64_t estimate = settle_steps + static_cast<std::int64_t>(std::ceil((rig.gap + rig.stroke) / rig.speed / dt));
+  const double out_interval = setup.physics.output_interval > 0 ? setup.physics.output_interval
+                                                                 : (rig.settle_time + (rig.gap + rig.stroke) / rig.speed) / 24.0;
+  const std::int64_t out_every = std::max<std::int64_t>(1, std::llround(out_interval / dt));
+
+  std::unique_ptr<output::ResultWriter> w;
+  if (opt.write_output && setup.physics.output_enabled) {
+    w = std::make_unique<output::ResultWriter>(opt.out_dir, run_info(deck, setup.physics.seed), static_data(sim));
+    write_frame(*w, sim);
+  }
+  const int gl = 2, gr = 3;  // loading rollers
+  SeriesRecorder series;
+  Progress progress(estimate, !opt.quiet, setup.kind);
+  BendResult res;
+  res.sample_kind = setup.kind;
+  res.phi0_deg = setup.phi0 * 180.0 / pi;
+  double contact_travel = -1;
+  double fsum = 0;
+  std::int64_t fcount = 0;
+  const double t0 = wall_time();
+  std::int64_t s = 0;
+  for (s = 1; s <= max_steps; ++s) {
+    sim.step();
+    const double travel = (sim.time() - rig.settle_time) * rig.speed;
+    const double F = sim.geometry_force(gl).z + sim.geometry_force(gr).z;
+    if (s > settle_steps) {
+      if (contact_travel < 0 && F > rig.contact_force) contact_travel = travel;
+      if (contact_travel >= 0) {
+        fsum += F;
+        ++fcount;
+        if (fcount == sample_every) {
+          res.deflection.push_back(travel - contact_travel);
+          res.force.push_back(fsum / fcount);
+          fsum = 0;
+          fcount = 0;
+          if (travel - contact_travel >= rig.stroke - 1e-12) break;
+        }
+      } else if (travel > rig.gap + 5e-3) {
+        break;
+      }
+    }
+    if (s % std::max<std::int64_t>(1, out_every / 10) == 0) series.sample(sim);
+    if (w && s % out_every == 0) write_frame(*w, sim);
+    progress.update(s);
+  }
+  res.wall_s = wall_time() - t0;
+  progress.finish();
+  if (contact_travel < 0)
+    throw NumericalError("the loading rollers never touched the sample (force stayed below " +
+                         std::to_string(rig.contact_force) + " N over " + std::to_string(rig.gap + 5e-3) +
+                         " m of travel): the sample fell through or the rig is misplaced");
+  res.steps = sim.step_count();
+  res.dt = dt;
+  res.elements = sim.particles.size();
+  res.bonds = sim.bonds.size();
+  res.element_steps_per_s = res.wall_s > 0 ? static_cast<double>(res.elements) * res.steps / res.wall_s : 0;
+  Index intact;
+  sim.bonds.count(intact, res.broken_tension, res.broken_shear);
+  // where the broken bonds are: pair type and side of the sample axis
+  sim.particles.to_host();
+  {
+    double zc = 0;
+    for (Index k = 0; k < sim.particles.size(); ++k) zc += sim.particles.x[k].z;
+    zc /= std::max<Index>(1, sim.particles.size());
+    const auto names = type_names(sim);
+    const int T = sim.tables.ntypes();
+    for (Index k = 0; k < sim.bonds.size(); ++k) {
+      if (sim.bonds.status[k] == kernels::kBondIntact) continue;
+      const int bt = sim.bonds.type[k];
+      res.broken_by_pair[names[bt / T] + "-" + names[bt % T]]++;
+      const int i = sim.bonds.i[k], j = sim.bonds.j[k];
+      if (0.5 * (sim.particles.x[i].z + sim.particles.x[j].z) < zc) res.broken_tension_side++;
+    }
+  }
+  res.pieces = count_pieces(sim);
+  const int window = static_cast<int>(std::llround(rig.smoothing / rig.sample_spacing)) + 1;
+  smooth_and_max(res.deflection, res.force, window, rig.stroke, res.force_smoothed, res.F_max_N, res.deflection_at_max_mm);
+  res.deflection_at_max_mm *= 1e3;
+  for (double f : res.force) res.F_max_raw_N = std::max(res.F_max_raw_N, f);
+  // abrupt drops in the sampled curve
+  {
+    const std::size_t look = static_cast<std::size_t>(std::max(1.0, std::round(1e-4 / rig.sample_spacing)));
+    for (std::size_t k = 0; k + look < res.force.size();) {
+      const double a = res.force[k], b = res.force[k + look];
+      if (a - b > std::max(1.0, 0.05 * a)) { ++res.force_drops; k += look; }
+      else ++k;
+    }
+  }
+  if (w) {
+    if (sim.step_count() % out_every != 0) write_frame(*w, sim);
+    series.write(*w);
+    w->write_curve(res.deflection, res.force);
+    w->set_attribute("F_max_N", res.F_max_N);
+    w->set_attribute("deflection_at_max_mm", res.deflection_at_max_mm);
+    w->commit();
+    res.result = opt.out_dir / "result.h5";
+  }
+  return res;
+}
+
+}  // namespace culm
+
+namespace culm {
+Json bend_json(const BendResult& r) {
+  Json j;
+  j.num("F_max_N", r.F_max_N).num("F_max_raw_N", r.F_max_raw_N).num("deflection_at_max_mm", r.deflection_at_max_mm)
+      .str("sample", r.sample_kind).num("elements", r.elements).num("bonds", r.bonds)
+      .num("bonds_broken", r.broken_tension + r.broken_shear).num("bonds_broken_tension", r.broken_tension)
+      .num("bonds_broken_shear", r.broken_shear).num("bonds_broken_tension_side", r.broken_tension_side);
+  Json bp;
+  for (const auto& kv : r.broken_by_pair) bp.num(kv.first, kv.second);
+  j.obj("bonds_broken_by_pair", bp).num("force_drops", r.force_drops).num("pieces", r.pieces)
+      .num("phi0_deg", r.phi0_deg).num("steps", r.steps).num("dt", r.dt).num("wall_s", r.wall_s)
+      .num("element_steps_per_s", r.element_steps_per_s).str("result", r.result.string());
+  return j;
+}
+}  // namespace culm

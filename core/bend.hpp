@@ -1,0 +1,73 @@
+#pragma once
+/// \file bend.hpp
+/// The virtual four-point bending test (SPEC 6, A1-A6, A19, A20): the stalk sample on two
+/// support rollers, two loading rollers moving down at constant speed after settling, the
+/// force on the loading rollers against plunger travel after first contact, and F_B.
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "core/run.hpp"
+#include "core/stalk.hpp"
+
+namespace culm {
+
+struct BendingRig {
+  double support_span = 0.100;
+  double loading_span = 0.100 / 3.0;
+  double roller_radius = 5e-3;
+  double roller_length = 30e-3;
+  double speed = 0.010;          ///< plunger speed (m/s)
+  double stroke = 0.012;         ///< travel after first contact (m)
+  double settle_time = 0.020;    ///< s, rollers fixed, gravity on
+  double gap = 1e-4;             ///< initial gap above the sample (m)
+  double contact_force = 0.05;   ///< first contact when the force exceeds this (N)
+  double smoothing = 1e-4;       ///< centred moving-average window for F_B (m of travel)
+  double sample_spacing = 1e-5;  ///< curve sampling (m of travel)
+};
+
+struct BendResult {
+  double F_max_N = 0;             ///< F_B: maximum of the smoothed force (SPEC 6 step 5)
+  double F_max_raw_N = 0;         ///< maximum of the sampled force
+  double deflection_at_max_mm = 0;
+  std::vector<double> deflection; ///< m, after first contact
+  std::vector<double> force;      ///< N, loading rollers, averaged over each sampling interval
+  std::vector<double> force_smoothed;
+  Index elements = 0, bonds = 0, broken_tension = 0, broken_shear = 0;
+  std::map<std::string, Index> broken_by_pair;   ///< e.g. "internode-node" -> count
+  Index broken_tension_side = 0;   ///< broken bonds whose bond point lies below the sample axis
+  int force_drops = 0;             ///< abrupt drops: > 5 % (and > 1 N) within 0.1 mm of travel
+  int pieces = 1;                  ///< connected pieces of the intact bond graph
+  std::int64_t steps = 0;
+  double dt = 0, wall_s = 0, element_steps_per_s = 0;
+  double phi0_deg = 0;
+  std::string sample_kind;
+  std::filesystem::path result;
+};
+
+/// Reads [sample] and [bending], builds the sample and the rig into sim.
+struct BendSetup {
+  BendingRig rig;
+  StalkGeometry geometry;
+  std::string kind = "internode";
+  int rings = 11, node_index = -1;
+  double phi0 = 0;   ///< rad
+  PhysicsSetup physics;
+};
+void build_bend(Deck& deck, Simulation& sim, BendSetup& setup, long seed_override = -1);
+
+/// `culm bend`: the whole test with output in opt.out_dir.
+BendResult run_bend(Deck& deck, const RunOptions& opt);
+
+/// F_B from a sampled curve: max of the centred moving average over `window` samples.
+void smooth_and_max(const std::vector<double>& w, const std::vector<double>& f, int window,
+                    double stroke, std::vector<double>& smoothed, double& fmax, double& w_at_max);
+
+}  // namespace culm
+
+#include "core/json.hpp"
+namespace culm {
+/// The `--json` summary of a bending run.
+Json bend_json(const BendResult& r);
+}  // namespace culm

@@ -1,0 +1,74 @@
+#include "core/check.hpp"
+
+#include <cmath>
+#include <map>
+#include <sstream>
+#include <tuple>
+
+#include "core/bend.hpp"
+
+namespace culm {
+
+bool is_bend_deck(const Deck& deck) { return deck.find("sample") != nullptr || deck.find("bending") != nullptr; }
+
+CheckReport check_deck(Deck& deck, long seed) {
+  Simulation sim;
+  double duration = 0;
+  const bool bend = is_bend_deck(deck);
+  BendSetup bs;
+  PhysicsSetup ps;
+  if (bend) {
+    build_bend(deck, sim, bs, seed);
+    duration = bs.rig.settle_time + (bs.rig.gap + bs.rig.stroke) / bs.rig.speed;
+  } else {
+    build_scene(deck, sim, ps);
+    duration = ps.duration;
+  }
+  sim.initialize();
+  const TimeStepInfo ti = sim.time_step_info();
+  std::ostringstream os;
+  os.precision(6);
+  os << "# resolved deck: " << deck.file << "\n" << deck.text() << "\n";
+  os << "# derived\n";
+  os << "kind: " << (bend ? "bending test (" + bs.kind + " sample, phi0 " + std::to_string(bs.phi0 * 180 / math::pi) + " deg)" : std::string("scene")) << "\n";
+  os << "elements: " << sim.particles.size() << "\n";
+  // element classes: material, radius, length
+  std::map<std::tuple<int, double, double>, std::pair<Index, Index>> classes;
+  for (Index k = 0; k < sim.particles.size(); ++k) {
+    auto key = std::make_tuple(sim.particles.type[k], sim.particles.radius[k], sim.particles.length(k));
+    auto it = classes.find(key);
+    if (it == classes.end()) classes[key] = {k, 1};
+    else it->second.second++;
+  }
+  const auto names = type_names(sim);
+  for (const auto& kv : classes) {
+    const Index k = kv.second.first;
+    os << "  " << kv.second.second << " x " << names[std::get<0>(kv.first)] << " r = " << std::get<1>(kv.first)
+       << " m, length " << std::get<2>(kv.first) << " m: mass " << sim.particles.mass[k] << " kg, I_axial "
+       << sim.particles.inertia_axial(k) << " kg m2, I_transverse " << sim.particles.inertia_transverse(k) << " kg m2\n";
+  }
+  const int T = sim.tables.ntypes();
+  std::map<int, Index> by_type;
+  for (Index k = 0; k < sim.bonds.size(); ++k) by_type[sim.bonds.type[k]]++;
+  os << "bonds: " << sim.bonds.size() << "\n";
+  for (const auto& kv : by_type) os << "  " << names[kv.first / T] << "-" << names[kv.first % T] << ": " << kv.second << "\n";
+  os << "geometries: " << sim.geometries.size() << "\n";
+  os << "Rayleigh time step (smallest): " << ti.rayleigh_min << " s\n";
+  if (ti.bond_min < 1e299) os << "bond time step 2 sqrt(m*/k) (smallest): " << ti.bond_min << " s\n";
+  os << "stable bound: " << ti.stable_bound() << " s\n";
+  os << "time step used: " << sim.dt() << " s (" << sim.dt() / ti.rayleigh_min << " of the Rayleigh time)\n";
+  const double steps = std::ceil(duration / sim.dt());
+  os << "simulated time: " << duration << " s, steps: " << static_cast<long long>(steps) << "\n";
+  // nominal single-core rate for this kind of work, measured in bench/ (README)
+  const double rate = 5e6;
+  os << "estimated run time: " << steps * sim.particles.size() / rate << " s on one core (at " << rate
+     << " element-steps/s)\n";
+  CheckReport r;
+  r.text = os.str();
+  r.json.str("deck", deck.file).str("kind", bend ? "bend" : "scene").num("elements", sim.particles.size())
+      .num("bonds", sim.bonds.size()).num("rayleigh_dt", ti.rayleigh_min).num("stable_dt", ti.stable_bound())
+      .num("dt", sim.dt()).num("steps", steps).num("estimated_wall_s", steps * sim.particles.size() / rate);
+  return r;
+}
+
+}  // namespace culm

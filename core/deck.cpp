@@ -1,0 +1,313 @@
+#include "core/deck.hpp"
+
+#include <algorithm>
+#include <fstream>
+#include <sstream>
+#include <iomanip>
+
+namespace culm {
+
+bool Range::contains(double v) const {
+  if (!(v == v)) return false;
+  if (lo_open ? !(v > lo) : !(v >= lo)) return false;
+  if (hi_open ? !(v < hi) : !(v <= hi)) return false;
+  return true;
+}
+
+std::string Range::describe() const {
+  std::ostringstream os;
+  if (lo <= -1e308 && hi >= 1e308) return "a number";
+  if (hi >= 1e308) { os << "a number " << (lo_open ? "> " : ">= ") << lo; return os.str(); }
+  if (lo <= -1e308) { os << "a number " << (hi_open ? "< " : "<= ") << hi; return os.str(); }
+  os << "a number in " << (lo_open ? "(" : "[") << lo << ", " << hi << (hi_open ? ")" : "]");
+  return os.str();
+}
+
+namespace {
+std::vector<std::string> split_path(const std::string& dotted) {
+  std::vector<std::string> parts;
+  std::string cur;
+  for (char c : dotted) {
+    if (c == '.') { parts.push_back(cur); cur.clear(); }
+    else cur += c;
+  }
+  parts.push_back(cur);
+  for (const auto& p : parts)
+    if (p.empty()) throw DeckError("--set " + dotted + ": empty key in dotted path");
+  return parts;
+}
+
+Toml parse_value_text(const std::string& text) {
+  std::istringstream is("v = " + text + "\n");
+  try {
+    Toml t = toml::parse<toml::discard_comments, std::map, std::vector>(is, "--set");
+    return t.as_table().at("v");
+  } catch (const std::exception&) {
+    return Toml(text);  // a bare word: a string
+  }
+}
+
+std::string short_syntax_error(const std::string& what) {
+  // toml11 messages are multi-line with the offending line quoted; keep them whole.
+  return what;
+}
+}  // namespace
+
+Deck Deck::parse_string(const std::string& text, const std::string& name, const std::vector<std::string>& overrides) {
+  Deck d;
+  d.file = name;
+  std::istringstream is(text);
+  try {
+    d.root = toml::parse<toml::discard_comments, std::map, std::vector>(is, name);
+  } catch (const toml::syntax_error& e) {
+    throw DeckError(name + ": TOML syntax error:\n" + short_syntax_error(e.what()));
+  } catch (const std::exception& e) {
+    throw DeckError(name + ": cannot parse: " + e.what());
+  }
+  for (const auto& o : overrides) {
+    const auto eq = o.find('=');
+    if (eq == std::string::npos || eq == 0)
+      throw DeckError("--set " + o + ": expected KEY=VALUE with a dotted KEY, e.g. bending.speed=0.02");
+    d.set(o.substr(0, eq), o.substr(eq + 1));
+  }
+  return d;
+}
+
+Deck Deck::load(const std::string& path, const std::vector<std::string>& overrides) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw DeckError(path + ": cannot open the deck file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_string(ss.str(), path, overrides);
+}
+
+void Deck::set_value(const std::string& dotted, const Toml& value) {
+  const auto parts = split_path(dotted);
+  Toml* cur = &root;
+  for (std::size_t k = 0; k + 1 < parts.size(); ++k) {
+    auto& tab = cur->as_table();
+    auto it = tab.find(parts[k]);
+    if (it == tab.end()) it = tab.emplace(parts[k], Toml(Toml::table_type{})).first;
+    if (!it->second.is_table())
+      throw DeckError("--set " + dotted + ": '" + parts[k] + "' is not a table");
+    cur = &it->second;
+  }
+  cur->as_table()[parts.back()] = value;
+}
+
+void Deck::set(const std::string& dotted, const std::string& value_text) {
+  set_value(dotted, parse_value_text(value_text));
+  overridden[dotted] = value_text;
+}
+
+const Toml* Deck::find(const std::string& dotted) const {
+  const Toml* cur = &root;
+  for (const auto& p : split_path(dotted)) {
+    if (!cur->is_table()) return nullptr;
+    const auto& tab = cur->as_table();
+    auto it = tab.find(p);
+    if (it == tab.end()) return nullptr;
+    cur = &it->second;
+  }
+  return cur;
+}
+
+std::string Deck::text() const {
+  std::ostringstream os;
+  os << std::setprecision(17) << root;
+  return os.str();
+}
+
+Section::Section(Deck& deck, Toml& table, std::string path) : deck_(&deck), table_(&table), path_(std::move(path)) {}
+
+std::string Section::where(const std::string& key) const {
+  const std::string full = path_.empty() ? key : path_ + "." + key;
+  auto ov = deck_->overridden.find(full);
+  if (ov != deck_->overridden.end()) return "command line --set " + full;
+  const Toml* v = get(key);
+  std::size_t line = 0;
+  if (v) line = v->location().line();
+  if (line == 0) line = table_->location().line();
+  std::ostringstream os;
+  os << deck_->file;
+  if (line > 0) os << ":" << line;
+  return os.str();
+}
+
+void Section::fail(const std::string& key, const std::string& expected) const {
+  const std::string full = path_.empty() ? key : path_ + "." + key;
+  std::ostringstream os;
+  os << where(key) << ": key '" << full << "': " << expected;
+  throw DeckError(os.str());
+}
+
+const Toml* Section::get(const std::string& key) const {
+  if (!table_->is_table()) return nullptr;
+  const auto& t = table_->as_table();
+  auto it = t.find(key);
+  return it == t.end() ? nullptr : &it->second;
+}
+
+bool Section::has(const std::string& key) const { return get(key) != nullptr; }
+
+namespace {
+std::string show(const Toml& v) {
+  std::ostringstream os;
+  os << v;
+  std::string s = os.str();
+  if (s.size() > 60) s = s.substr(0, 57) + "...";
+  return s;
+}
+}  // namespace
+
+double Section::number(const std::string& key, Range r) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  if (!v) fail(key, "missing; expected " + r.describe());
+  double x = 0;
+  if (v->is_floating()) x = v->as_floating();
+  else if (v->is_integer()) x = static_cast<double>(v->as_integer());
+  else fail(key, "expected " + r.describe() + ", got " + show(*v));
+  if (!r.contains(x)) {
+    std::ostringstream os;
+    os << "expected " << r.describe() << ", got " << x;
+    fail(key, os.str());
+  }
+  return x;
+}
+
+double Section::number(const std::string& key, double def, Range r) {
+  if (!has(key)) {
+    table_->as_table()[key] = Toml(def);
+    used_.push_back(key);
+    return def;
+  }
+  return number(key, r);
+}
+
+long Section::integer(const std::string& key, long def, long lo, long hi) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  if (!v) { table_->as_table()[key] = Toml(static_cast<toml::integer>(def)); return def; }
+  if (!v->is_integer()) fail(key, "expected an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + show(*v));
+  const long x = static_cast<long>(v->as_integer());
+  if (x < lo || x > hi) fail(key, "expected an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(x));
+  return x;
+}
+
+bool Section::flag(const std::string& key, bool def) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  if (!v) { table_->as_table()[key] = Toml(def); return def; }
+  if (!v->is_boolean()) fail(key, "expected true or false, got " + show(*v));
+  return v->as_boolean();
+}
+
+std::string Section::text(const std::string& key) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  if (!v) fail(key, "missing; expected a string");
+  if (!v->is_string()) fail(key, "expected a string, got " + show(*v));
+  return v->as_string().str;
+}
+
+std::string Section::text(const std::string& key, const std::string& def, const std::vector<std::string>& choices) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  std::string s = def;
+  if (!v) { table_->as_table()[key] = Toml(def); }
+  else if (!v->is_string()) fail(key, "expected a string, got " + show(*v));
+  else s = v->as_string().str;
+  if (!choices.empty() && std::find(choices.begin(), choices.end(), s) == choices.end()) {
+    std::string c;
+    for (const auto& x : choices) c += (c.empty() ? "" : ", ") + ("\"" + x + "\"");
+    fail(key, "expected one of " + c + ", got \"" + s + "\"");
+  }
+  return s;
+}
+
+std::vector<double> Section::numbers(const std::string& key, std::size_t nmin, std::size_t nmax) {
+  used_.push_back(key);
+  const Toml* v = get(key);
+  auto expect = [&]() {
+    return nmin == nmax ? "an array of " + std::to_string(nmin) + " numbers"
+                        : "an array of " + std::to_string(nmin) + " to " + std::to_string(nmax) + " numbers";
+  };
+  if (!v) fail(key, "missing; expected " + expect());
+  if (!v->is_array()) fail(key, "expected " + expect() + ", got " + show(*v));
+  std::vector<double> out;
+  for (const auto& e : v->as_array()) {
+    if (e.is_floating()) out.push_back(e.as_floating());
+    else if (e.is_integer()) out.push_back(static_cast<double>(e.as_integer()));
+    else fail(key, "expected " + expect() + ", got " + show(*v));
+  }
+  if (out.size() < nmin || out.size() > nmax) fail(key, "expected " + expect() + ", got " + show(*v));
+  for (double x : out)
+    if (!(x == x) || x > 1e308 || x < -1e308) fail(key, "expected finite numbers, got " + show(*v));
+  return out;
+}
+
+math::Vec3 Section::vec3(const std::string& key) {
+  const auto a = numbers(key, 3, 3);
+  return {a[0], a[1], a[2]};
+}
+
+math::Vec3 Section::vec3(const std::string& key, math::Vec3 def) {
+  if (!has(key)) {
+    used_.push_back(key);
+    table_->as_table()[key] = Toml(Toml::array_type{Toml(def.x), Toml(def.y), Toml(def.z)});
+    return def;
+  }
+  return vec3(key);
+}
+
+Section Section::sub(const std::string& key) {
+  used_.push_back(key);
+  auto& t = table_->as_table();
+  auto it = t.find(key);
+  if (it == t.end()) it = t.emplace(key, Toml(Toml::table_type{})).first;
+  if (!it->second.is_table()) fail(key, "expected a table, got " + show(it->second));
+  return Section(*deck_, it->second, path_.empty() ? key : path_ + "." + key);
+}
+
+std::vector<std::string> Section::keys() const {
+  std::vector<std::string> k;
+  if (table_->is_table())
+    for (const auto& kv : table_->as_table()) k.push_back(kv.first);
+  return k;
+}
+
+std::vector<Section> Section::tables(const std::string& key) {
+  used_.push_back(key);
+  std::vector<Section> out;
+  auto& t = table_->as_table();
+  auto it = t.find(key);
+  if (it == t.end()) return out;
+  if (!it->second.is_array()) fail(key, "expected an array of tables ([[" + key + "]]), got " + show(it->second));
+  auto& arr = it->second.as_array();
+  for (std::size_t k = 0; k < arr.size(); ++k) {
+    if (!arr[k].is_table()) fail(key, "expected an array of tables ([[" + key + "]])");
+    out.emplace_back(*deck_, arr[k], (path_.empty() ? key : path_ + "." + key) + "[" + std::to_string(k) + "]");
+  }
+  return out;
+}
+
+void Section::done() const {
+  if (!table_->is_table()) return;
+  std::vector<std::string> known = used_;
+  std::sort(known.begin(), known.end());
+  known.erase(std::unique(known.begin(), known.end()), known.end());
+  for (const auto& kv : table_->as_table()) {
+    if (std::find(known.begin(), known.end(), kv.first) == known.end()) {
+      std::string list;
+      for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+      const std::string full = path_.empty() ? kv.first : path_ + "." + kv.first;
+      std::ostringstream os;
+      os << where(kv.first) << ": unknown key '" << full << "'";
+      if (!list.empty()) os << " (expected one of: " << list << ")";
+      throw DeckError(os.str());
+    }
+  }
+}
+
+}  // namespace culm

@@ -1,0 +1,725 @@
+// HDF5 + XDMF result writer and reader. See output.hpp for the layout.
+#include "core/output.hpp"
+
+#include <hdf5.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <system_error>
+#include <type_traits>
+
+namespace culm::output {
+
+namespace fs = std::filesystem;
+
+static_assert(std::is_same_v<hid_t, std::int64_t>, "ResultFile stores hid_t as int64");
+
+namespace {
+
+constexpr const char* kResult = "result.h5";
+constexpr const char* kXdmf = "result.xdmf";
+constexpr const char* kCurve = "curve.csv";
+constexpr const char* kPart = ".part";
+
+[[noreturn]] void fail(const std::string& what) {
+  throw std::runtime_error("culm output: " + what);
+}
+
+/// Owns one HDF5 identifier and closes it with the matching H5?close.
+class Handle {
+ public:
+  using Closer = herr_t (*)(hid_t);
+  Handle() = default;
+  Handle(hid_t id, Closer closer, const std::string& what) : id_(id), closer_(closer) {
+    if (id_ < 0) fail(what);
+  }
+  Handle(const Handle&) = delete;
+  Handle& operator=(const Handle&) = delete;
+  Handle(Handle&& o) noexcept : id_(o.id_), closer_(o.closer_) { o.id_ = -1; }
+  Handle& operator=(Handle&& o) noexcept {
+    if (this != &o) {
+      reset();
+      id_ = o.id_;
+      closer_ = o.closer_;
+      o.id_ = -1;
+    }
+    return *this;
+  }
+  ~Handle() { reset(); }
+  hid_t get() const { return id_; }
+  bool valid() const { return id_ >= 0; }
+  /// Closes now; returns false when HDF5 reported a failure.
+  bool reset() {
+    bool ok = true;
+    if (id_ >= 0 && closer_) ok = closer_(id_) >= 0;
+    id_ = -1;
+    return ok;
+  }
+
+ private:
+  hid_t id_ = -1;
+  Closer closer_ = nullptr;
+};
+
+Handle make_space(const std::vector<hsize_t>& dims) {
+  return Handle(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose,
+                "cannot create dataspace");
+}
+
+Handle make_group(hid_t loc, const std::string& name) {
+  return Handle(H5Gcreate2(loc, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
+                "cannot create group " + name);
+}
+
+/// Variable-length UTF-8 string type: h5py reads it as str, with no 64 KiB attribute limit.
+Handle make_vlen_string_type() {
+  Handle t(H5Tcopy(H5T_C_S1), H5Tclose, "cannot copy string type");
+  if (H5Tset_size(t.get(), H5T_VARIABLE) < 0 || H5Tset_cset(t.get(), H5T_CSET_UTF8) < 0)
+    fail("cannot set up string type");
+  return t;
+}
+
+void write_dataset(hid_t loc, const std::string& name, hid_t file_type, hid_t mem_type,
+                   const std::vector<hsize_t>& dims, const void* data) {
+  Handle space = make_space(dims);
+  Handle set(H5Dcreate2(loc, name.c_str(), file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT,
+                        H5P_DEFAULT),
+             H5Dclose, "cannot create dataset " + name);
+  hsize_t count = 1;
+  for (hsize_t d : dims) count *= d;
+  if (count > 0 && H5Dwrite(set.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
+    fail("cannot write dataset " + name);
+}
+
+void write_doubles(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims,
+                   const double* data) {
+  write_dataset(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dims, data);
+}
+
+void write_int64s(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims,
+                  const std::int64_t* data) {
+  write_dataset(loc, name, H5T_STD_I64LE, H5T_NATIVE_INT64, dims, data);
+}
+
+void write_int32s(hid_t loc, const std::string& name, const std::vector<int>& v) {
+  std::vector<std::int32_t> tmp(v.begin(), v.end());
+  write_dataset(loc, name, H5T_STD_I32LE, H5T_NATIVE_INT32, {static_cast<hsize_t>(v.size())},
+                tmp.data());
+}
+
+void write_scalar_attribute(hid_t loc, const std::string& name, hid_t file_type, hid_t mem_type,
+                            const void* value) {
+  if (H5Aexists(loc, name.c_str()) > 0 && H5Adelete(loc, name.c_str()) < 0)
+    fail("cannot replace attribute " + name);
+  Handle space(H5Screate(H5S_SCALAR), H5Sclose, "cannot create scalar dataspace");
+  Handle attr(H5Acreate2(loc, name.c_str(), file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT),
+              H5Aclose, "cannot create attribute " + name);
+  if (H5Awrite(attr.get(), mem_type, value) < 0) fail("cannot write attribute " + name);
+}
+
+void write_string_attribute(hid_t loc, const std::string& name, const std::string& value) {
+  Handle type = make_vlen_string_type();
+  const char* p = value.c_str();
+  write_scalar_attribute(loc, name, type.get(), type.get(), &p);
+}
+
+void write_string_array_attribute(hid_t loc, const std::string& name,
+                                  const std::vector<std::string>& values) {
+  Handle type = make_vlen_string_type();
+  std::vector<const char*> ptrs;
+  ptrs.reserve(values.size());
+  for (const auto& s : values) ptrs.push_back(s.c_str());
+  Handle space = make_space({static_cast<hsize_t>(values.size())});
+  Handle attr(H5Acreate2(loc, name.c_str(), type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT),
+              H5Aclose, "cannot create attribute " + name);
+  if (!values.empty() && H5Awrite(attr.get(), type.get(), ptrs.data()) < 0)
+    fail("cannot write attribute " + name);
+}
+
+/// A name usable as one HDF5 link: not empty, no '/', not "." (and no control characters).
+bool valid_name(const std::string& s) {
+  if (s.empty() || s == "." || s == "..") return false;
+  return std::none_of(s.begin(), s.end(), [](char c) {
+    return c == '/' || static_cast<unsigned char>(c) < 0x20;
+  });
+}
+
+std::string xml_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    switch (c) {
+      case '&': out += "&amp;"; break;
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '"': out += "&quot;"; break;
+      case '\'': out += "&apos;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+std::string frame_name(std::size_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%06zu", index);
+  return buf;
+}
+
+/// Capsule axis R(q) * (0,0,1) for q = (w,x,y,z); divides by |q|^2 so a slightly
+/// denormalised quaternion still gives a unit vector.
+void capsule_axis(const double* q, double* a) {
+  const double w = q[0], x = q[1], y = q[2], z = q[3];
+  const double n2 = w * w + x * x + y * y + z * z;
+  const double s = n2 > 0 ? 1.0 / n2 : 0.0;
+  a[0] = 2.0 * (x * z + w * y) * s;
+  a[1] = 2.0 * (y * z - w * x) * s;
+  a[2] = (w * w - x * x - y * y + z * z) * s;
+  if (n2 == 0) a[2] = 1.0;
+}
+
+std::string format_double(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+/// Removes a file, ignoring its absence; never throws.
+void remove_quietly(const fs::path& p) {
+  std::error_code ec;
+  fs::remove(p, ec);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+// Writer
+// ---------------------------------------------------------------------------------------
+
+struct ResultWriter::Impl {
+  struct ExtraInfo {
+    std::string name;
+    std::size_t components;  // 1 or 3
+  };
+  struct FrameInfo {
+    std::string name;
+    double time;
+    std::vector<ExtraInfo> extras;
+  };
+
+  fs::path dir;
+  fs::path h5_part, h5_final, xdmf_part, xdmf_final, csv_part, csv_final;
+  Handle file;
+  std::size_t n = 0, b = 0;
+  std::vector<FrameInfo> frames;
+  std::vector<std::string> series_names;
+  bool has_curve = false;
+  bool committed = false;
+
+  hid_t require_open(const char* what) const {
+    if (committed) throw std::logic_error(std::string("culm output: ") + what + " after commit()");
+    return file.get();
+  }
+
+  /// Opens (creating as needed) a child group of the root.
+  Handle open_or_create_group(const std::string& name) {
+    const hid_t f = file.get();
+    if (H5Lexists(f, name.c_str(), H5P_DEFAULT) > 0)
+      return Handle(H5Gopen2(f, name.c_str(), H5P_DEFAULT), H5Gclose, "cannot open " + name);
+    return make_group(f, name);
+  }
+
+  std::string xdmf_text() const;
+};
+
+ResultWriter::ResultWriter(const fs::path& dir, const RunInfo& info, const StaticData& data)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.n = data.id.size();
+  if (data.type.size() != m.n || data.world.size() != m.n || data.radius.size() != m.n ||
+      data.length.size() != m.n)
+    throw std::invalid_argument("culm output: id, type, world, radius, length differ in size");
+  if (data.bond_pairs.size() % 2 != 0)
+    throw std::invalid_argument("culm output: bond_pairs must hold 2 indices per bond");
+  m.b = data.bond_pairs.size() / 2;
+  if (data.bond_type.size() != m.b)
+    throw std::invalid_argument("culm output: bond_type must hold one entry per bond");
+  for (std::int64_t p : data.bond_pairs)
+    if (p < 0 || static_cast<std::size_t>(p) >= m.n)
+      throw std::invalid_argument("culm output: bond particle index out of range");
+
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) fail("cannot create directory " + dir.string() + ": " + ec.message());
+  m.dir = dir;
+  m.h5_final = dir / kResult;
+  m.h5_part = dir / (std::string(kResult) + kPart);
+  m.xdmf_final = dir / kXdmf;
+  m.xdmf_part = dir / (std::string(kXdmf) + kPart);
+  m.csv_final = dir / kCurve;
+  m.csv_part = dir / (std::string(kCurve) + kPart);
+
+  m.file = Handle(H5Fcreate(m.h5_part.string().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT),
+                  H5Fclose, "cannot create " + m.h5_part.string());
+  // The directory now belongs to this run: drop results of an earlier one.
+  remove_quietly(m.h5_final);
+  remove_quietly(m.xdmf_final);
+  remove_quietly(m.xdmf_part);
+  remove_quietly(m.csv_final);
+  remove_quietly(m.csv_part);
+
+  const hid_t f = m.file.get();
+  write_string_attribute(f, "culm_version", info.culm_version);
+  write_string_attribute(f, "backend", info.backend);
+  const std::int32_t threads = info.threads;
+  write_scalar_attribute(f, "threads", H5T_STD_I32LE, H5T_NATIVE_INT32, &threads);
+  write_scalar_attribute(f, "seed", H5T_STD_U64LE, H5T_NATIVE_UINT64, &info.seed);
+  write_string_attribute(f, "deck", info.deck);
+
+  const hsize_t n = m.n, b = m.b;
+  {
+    Handle g = make_group(f, "particles");
+    write_int64s(g.get(), "id", {n}, data.id.data());
+    write_int32s(g.get(), "type", data.type);
+    write_int32s(g.get(), "world", data.world);
+    write_doubles(g.get(), "radius", {n}, data.radius.data());
+    write_doubles(g.get(), "length", {n}, data.length.data());
+    write_string_array_attribute(g.get(), "type_names", data.type_names);
+  }
+  {
+    Handle g = make_group(f, "bonds");
+    write_int64s(g.get(), "pairs", {b, 2}, data.bond_pairs.data());
+    write_int32s(g.get(), "type", data.bond_type);
+  }
+  make_group(f, "frames");
+}
+
+ResultWriter::~ResultWriter() {
+  if (!impl_ || impl_->committed) return;
+  impl_->file.reset();
+  remove_quietly(impl_->h5_part);
+  remove_quietly(impl_->xdmf_part);
+  remove_quietly(impl_->csv_part);
+}
+
+ResultWriter::ResultWriter(ResultWriter&&) noexcept = default;
+ResultWriter& ResultWriter::operator=(ResultWriter&& o) noexcept {
+  if (this != &o) {
+    ResultWriter discard(std::move(*this));  // runs the uncommitted cleanup of *this
+    impl_ = std::move(o.impl_);
+  }
+  return *this;
+}
+
+const fs::path& ResultWriter::dir() const { return impl_->dir; }
+std::size_t ResultWriter::frame_count() const { return impl_->frames.size(); }
+
+void ResultWriter::write_frame(const Frame& fr) {
+  Impl& m = *impl_;
+  m.require_open("write_frame()");
+  const std::size_t n = m.n, b = m.b;
+  if (n > 0 && (!fr.position || !fr.quaternion || !fr.velocity || !fr.angular_velocity))
+    throw std::invalid_argument("culm output: frame lacks position, quaternion or velocities");
+  if (b > 0 && !fr.bond_intact)
+    throw std::invalid_argument("culm output: frame lacks bond_intact");
+
+  static const char* const reserved[] = {"position", "quaternion", "velocity",
+                                         "angular_velocity", "axis", "bond_intact",
+                                         "id", "type", "world", "radius", "length",
+                                         "bond_type"};
+  Impl::FrameInfo info{frame_name(m.frames.size()), fr.time, {}};
+  for (const auto& [name, values] : fr.extra) {
+    if (!valid_name(name))
+      throw std::invalid_argument("culm output: bad extra field name '" + name + "'");
+    for (const char* r : reserved)
+      if (name == r)
+        throw std::invalid_argument("culm output: extra field '" + name + "' clashes");
+    for (const auto& e : info.extras)
+      if (e.name == name)
+        throw std::invalid_argument("culm output: extra field '" + name + "' given twice");
+    std::size_t comps = 0;
+    if (values.size() == n) comps = 1;
+    else if (values.size() == 3 * n) comps = 3;
+    else
+      throw std::invalid_argument("culm output: extra field '" + name +
+                                  "' must hold N or 3N values");
+    if (n == 0) comps = 1;
+    info.extras.push_back({name, comps});
+  }
+
+  Handle frames(H5Gopen2(m.file.get(), "frames", H5P_DEFAULT), H5Gclose, "cannot open /frames");
+  Handle g = make_group(frames.get(), info.name);
+  write_scalar_attribute(g.get(), "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &fr.time);
+  write_scalar_attribute(g.get(), "step", H5T_STD_I64LE, H5T_NATIVE_INT64, &fr.step);
+  const hsize_t hn = n;
+  write_doubles(g.get(), "position", {hn, 3}, fr.position);
+  write_doubles(g.get(), "quaternion", {hn, 4}, fr.quaternion);
+  write_doubles(g.get(), "velocity", {hn, 3}, fr.velocity);
+  write_doubles(g.get(), "angular_velocity", {hn, 3}, fr.angular_velocity);
+  std::vector<double> axis(3 * n);
+  for (std::size_t i = 0; i < n; ++i) capsule_axis(fr.quaternion + 4 * i, axis.data() + 3 * i);
+  write_doubles(g.get(), "axis", {hn, 3}, axis.data());
+  write_dataset(g.get(), "bond_intact", H5T_STD_U8LE, H5T_NATIVE_UINT8,
+                {static_cast<hsize_t>(b)}, fr.bond_intact);
+  for (std::size_t k = 0; k < fr.extra.size(); ++k) {
+    const auto& values = fr.extra[k].second;
+    if (info.extras[k].components == 1)
+      write_doubles(g.get(), info.extras[k].name, {hn}, values.data());
+    else
+      write_doubles(g.get(), info.extras[k].name, {hn, 3}, values.data());
+  }
+  m.frames.push_back(std::move(info));
+}
+
+void ResultWriter::write_series(const std::string& name, const std::vector<double>& time,
+                                const std::vector<double>& value) {
+  Impl& m = *impl_;
+  m.require_open("write_series()");
+  if (!valid_name(name))
+    throw std::invalid_argument("culm output: bad series name '" + name + "'");
+  if (std::find(m.series_names.begin(), m.series_names.end(), name) != m.series_names.end())
+    throw std::invalid_argument("culm output: series '" + name + "' written twice");
+  if (time.size() != value.size())
+    throw std::invalid_argument("culm output: series '" + name + "' time/value sizes differ");
+  Handle series = m.open_or_create_group("series");
+  Handle g = make_group(series.get(), name);
+  write_doubles(g.get(), "time", {time.size()}, time.data());
+  write_doubles(g.get(), "value", {value.size()}, value.data());
+  m.series_names.push_back(name);
+}
+
+void ResultWriter::write_curve(const std::vector<double>& deflection_m,
+                               const std::vector<double>& force_N) {
+  Impl& m = *impl_;
+  m.require_open("write_curve()");
+  if (m.has_curve) throw std::logic_error("culm output: write_curve() called twice");
+  if (deflection_m.size() != force_N.size())
+    throw std::invalid_argument("culm output: curve deflection/force sizes differ");
+  {
+    Handle g = make_group(m.file.get(), "curve");
+    write_doubles(g.get(), "deflection", {deflection_m.size()}, deflection_m.data());
+    write_doubles(g.get(), "force", {force_N.size()}, force_N.data());
+    write_string_attribute(g.get(), "units", "deflection: m, force: N");
+  }
+  std::ofstream csv(m.csv_part, std::ios::trunc);
+  if (!csv) fail("cannot open " + m.csv_part.string());
+  csv << "deflection_mm,force_N\n";
+  for (std::size_t i = 0; i < force_N.size(); ++i)
+    csv << format_double(deflection_m[i] * 1e3) << ',' << format_double(force_N[i]) << '\n';
+  csv.close();
+  if (!csv) fail("cannot write " + m.csv_part.string());
+  m.has_curve = true;
+}
+
+void ResultWriter::set_attribute(const std::string& name, double value) {
+  Impl& m = *impl_;
+  m.require_open("set_attribute()");
+  for (const char* r : {"culm_version", "backend", "threads", "seed", "deck"})
+    if (name == r)
+      throw std::invalid_argument("culm output: attribute '" + name + "' is reserved");
+  if (!valid_name(name))
+    throw std::invalid_argument("culm output: bad attribute name '" + name + "'");
+  write_scalar_attribute(m.file.get(), name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &value);
+}
+
+void ResultWriter::commit() {
+  Impl& m = *impl_;
+  if (m.committed) return;
+  if (H5Fflush(m.file.get(), H5F_SCOPE_GLOBAL) < 0) fail("cannot flush " + m.h5_part.string());
+  if (!m.file.reset()) fail("cannot close " + m.h5_part.string());
+
+  {
+    std::ofstream x(m.xdmf_part, std::ios::trunc);
+    if (!x) fail("cannot open " + m.xdmf_part.string());
+    x << m.xdmf_text();
+    x.close();
+    if (!x) fail("cannot write " + m.xdmf_part.string());
+  }
+  std::error_code ec;
+  if (m.has_curve) {
+    fs::rename(m.csv_part, m.csv_final, ec);
+    if (ec) fail("cannot rename " + m.csv_part.string() + ": " + ec.message());
+  }
+  fs::rename(m.h5_part, m.h5_final, ec);
+  if (ec) fail("cannot rename " + m.h5_part.string() + ": " + ec.message());
+  // The XDMF index appears last: its presence marks a complete run.
+  fs::rename(m.xdmf_part, m.xdmf_final, ec);
+  if (ec) fail("cannot rename " + m.xdmf_part.string() + ": " + ec.message());
+  m.committed = true;
+}
+
+std::string ResultWriter::Impl::xdmf_text() const {
+  // A spatial collection of temporal collections ("particles", and "bonds" when B > 0):
+  // ParaView's XDMF reader then names its blocks particles and bonds at every time step,
+  // where a temporal collection of spatial ones gets particles[1], particles[2], ...
+  const std::string N = std::to_string(n), B = std::to_string(b);
+  std::ostringstream o;
+  auto item = [&](const std::string& dims, const char* number_type, int precision,
+                  const std::string& path) {
+    o << "<DataItem Dimensions=\"" << dims << "\" NumberType=\"" << number_type
+      << "\" Precision=\"" << precision << "\" Format=\"HDF\">" << kResult << ':'
+      << xml_escape(path) << "</DataItem>";
+  };
+  auto attribute = [&](const std::string& name, const char* type, const char* center,
+                       const std::string& dims, const char* number_type, int precision,
+                       const std::string& path) {
+    o << "          <Attribute Name=\"" << xml_escape(name) << "\" AttributeType=\"" << type
+      << "\" Center=\"" << center << "\">";
+    item(dims, number_type, precision, path);
+    o << "</Attribute>\n";
+  };
+  auto grid_head = [&](const char* name, const FrameInfo& fr) {
+    o << "        <Grid Name=\"" << name << "\" GridType=\"Uniform\">\n"
+      << "          <Time Value=\"" << format_double(fr.time) << "\"/>\n";
+  };
+  auto geometry = [&](const std::string& base) {
+    o << "          <Geometry GeometryType=\"XYZ\">";
+    item(N + " 3", "Float", 8, base + "position");
+    o << "</Geometry>\n";
+  };
+
+  o << "<?xml version=\"1.0\" ?>\n"
+       "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n"
+       "<Xdmf Version=\"3.0\" xmlns:xi=\"http://www.w3.org/2001/XInclude\">\n"
+       "  <Domain>\n"
+       "    <Grid Name=\"run\" GridType=\"Collection\" CollectionType=\"Spatial\">\n"
+       "      <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  for (const FrameInfo& fr : frames) {
+    const std::string base = "/frames/" + fr.name + "/";
+    grid_head("particles", fr);
+    o << "          <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << N
+      << "\" NodesPerElement=\"1\"/>\n";
+    geometry(base);
+    attribute("velocity", "Vector", "Node", N + " 3", "Float", 8, base + "velocity");
+    attribute("angular_velocity", "Vector", "Node", N + " 3", "Float", 8,
+              base + "angular_velocity");
+    attribute("axis", "Vector", "Node", N + " 3", "Float", 8, base + "axis");
+    attribute("quaternion", "Matrix", "Node", N + " 4", "Float", 8, base + "quaternion");
+    attribute("id", "Scalar", "Node", N, "Int", 8, "/particles/id");
+    attribute("type", "Scalar", "Node", N, "Int", 4, "/particles/type");
+    attribute("world", "Scalar", "Node", N, "Int", 4, "/particles/world");
+    attribute("radius", "Scalar", "Node", N, "Float", 8, "/particles/radius");
+    attribute("length", "Scalar", "Node", N, "Float", 8, "/particles/length");
+    for (const ExtraInfo& e : fr.extras) {
+      if (e.components == 3)
+        attribute(e.name, "Vector", "Node", N + " 3", "Float", 8, base + e.name);
+      else
+        attribute(e.name, "Scalar", "Node", N, "Float", 8, base + e.name);
+    }
+    o << "        </Grid>\n";
+  }
+  o << "      </Grid>\n";
+  if (b > 0) {
+    o << "      <Grid Name=\"bonds\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+    for (const FrameInfo& fr : frames) {
+      const std::string base = "/frames/" + fr.name + "/";
+      grid_head("bonds", fr);
+      o << "          <Topology TopologyType=\"Polyline\" NumberOfElements=\"" << B
+        << "\" NodesPerElement=\"2\">";
+      item(B + " 2", "Int", 8, "/bonds/pairs");
+      o << "</Topology>\n";
+      geometry(base);
+      attribute("bond_intact", "Scalar", "Cell", B, "UChar", 1, base + "bond_intact");
+      attribute("bond_type", "Scalar", "Cell", B, "Int", 4, "/bonds/type");
+      o << "        </Grid>\n";
+    }
+    o << "      </Grid>\n";
+  }
+  o << "    </Grid>\n"
+       "  </Domain>\n"
+       "</Xdmf>\n";
+  return o.str();
+}
+
+// ---------------------------------------------------------------------------------------
+// Reader
+// ---------------------------------------------------------------------------------------
+
+namespace {
+
+/// Whether every component of an absolute path exists (H5Lexists needs its parents).
+bool path_exists(hid_t file, const std::string& path) {
+  if (path.empty() || path == "/") return true;
+  std::string partial;
+  std::size_t pos = 0;
+  while (pos < path.size()) {
+    std::size_t next = path.find('/', pos + 1);
+    if (next == std::string::npos) next = path.size();
+    partial += path.substr(pos, next - pos);
+    if (partial != "/" && H5Lexists(file, partial.c_str(), H5P_DEFAULT) <= 0) return false;
+    pos = next;
+  }
+  return H5Oexists_by_name(file, path.c_str(), H5P_DEFAULT) > 0;
+}
+
+Handle open_object(hid_t file, const std::string& path) {
+  if (!path_exists(file, path)) fail("no object " + path);
+  return Handle(H5Oopen(file, path.c_str(), H5P_DEFAULT), H5Oclose, "cannot open " + path);
+}
+
+Handle open_attribute(hid_t file, const std::string& object, const std::string& name) {
+  Handle obj = open_object(file, object);
+  if (H5Aexists(obj.get(), name.c_str()) <= 0) fail("no attribute " + name + " on " + object);
+  return Handle(H5Aopen(obj.get(), name.c_str(), H5P_DEFAULT), H5Aclose,
+                "cannot open attribute " + name);
+}
+
+std::vector<std::size_t> space_dims(hid_t space) {
+  const int rank = H5Sget_simple_extent_ndims(space);
+  if (rank < 0) fail("cannot query dataspace");
+  std::vector<hsize_t> d(static_cast<std::size_t>(rank));
+  if (rank > 0) H5Sget_simple_extent_dims(space, d.data(), nullptr);
+  return std::vector<std::size_t>(d.begin(), d.end());
+}
+
+std::vector<std::string> read_strings(hid_t attr, const std::string& name) {
+  Handle type(H5Aget_type(attr), H5Tclose, "cannot get type of " + name);
+  if (H5Tget_class(type.get()) != H5T_STRING) fail("attribute " + name + " is not a string");
+  Handle space(H5Aget_space(attr), H5Sclose, "cannot get space of " + name);
+  const hssize_t count = H5Sget_simple_extent_npoints(space.get());
+  std::vector<std::string> out;
+  if (count <= 0) return out;
+  const auto n = static_cast<std::size_t>(count);
+  if (H5Tis_variable_str(type.get()) > 0) {
+    Handle mem = make_vlen_string_type();
+    std::vector<char*> ptrs(n, nullptr);
+    if (H5Aread(attr, mem.get(), ptrs.data()) < 0) fail("cannot read attribute " + name);
+    for (char* p : ptrs) out.emplace_back(p ? p : "");
+    H5Dvlen_reclaim(mem.get(), space.get(), H5P_DEFAULT, ptrs.data());
+  } else {
+    const std::size_t size = H5Tget_size(type.get());
+    Handle mem(H5Tcopy(H5T_C_S1), H5Tclose, "cannot copy string type");
+    H5Tset_size(mem.get(), size);
+    std::vector<char> buf(size * n);
+    if (H5Aread(attr, mem.get(), buf.data()) < 0) fail("cannot read attribute " + name);
+    for (std::size_t i = 0; i < n; ++i) {
+      const char* s = buf.data() + i * size;
+      std::size_t len = 0;
+      while (len < size && s[len] != '\0') ++len;
+      out.emplace_back(s, len);
+    }
+  }
+  return out;
+}
+
+template <class T>
+ResultFile::Array<T> read_array(hid_t file, const std::string& path, hid_t mem_type) {
+  if (!path_exists(file, path)) fail("no dataset " + path);
+  Handle set(H5Dopen2(file, path.c_str(), H5P_DEFAULT), H5Dclose, "cannot open dataset " + path);
+  Handle space(H5Dget_space(set.get()), H5Sclose, "cannot get space of " + path);
+  ResultFile::Array<T> a;
+  a.dims = space_dims(space.get());
+  std::size_t count = 1;
+  for (std::size_t d : a.dims) count *= d;
+  a.data.resize(count);
+  if (count > 0 && H5Dread(set.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, a.data.data()) < 0)
+    fail("cannot read dataset " + path);
+  return a;
+}
+
+}  // namespace
+
+ResultFile::ResultFile(const fs::path& file) {
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) fail("no file " + file.string());
+  file_ = H5Fopen(file.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (file_ < 0) fail("cannot open " + file.string());
+}
+
+ResultFile::~ResultFile() {
+  if (file_ >= 0) H5Fclose(file_);
+}
+
+bool ResultFile::exists(const std::string& path) const { return path_exists(file_, path); }
+
+bool ResultFile::has_attribute(const std::string& name, const std::string& object) const {
+  if (!path_exists(file_, object)) return false;
+  Handle obj = open_object(file_, object);
+  return H5Aexists(obj.get(), name.c_str()) > 0;
+}
+
+std::string ResultFile::string_attribute(const std::string& name,
+                                         const std::string& object) const {
+  Handle attr = open_attribute(file_, object, name);
+  auto v = read_strings(attr.get(), name);
+  if (v.size() != 1) fail("attribute " + name + " is not a single string");
+  return v.front();
+}
+
+std::vector<std::string> ResultFile::string_array_attribute(const std::string& name,
+                                                            const std::string& object) const {
+  Handle attr = open_attribute(file_, object, name);
+  return read_strings(attr.get(), name);
+}
+
+double ResultFile::double_attribute(const std::string& name, const std::string& object) const {
+  Handle attr = open_attribute(file_, object, name);
+  double v = 0;
+  if (H5Aread(attr.get(), H5T_NATIVE_DOUBLE, &v) < 0) fail("cannot read attribute " + name);
+  return v;
+}
+
+std::int64_t ResultFile::int_attribute(const std::string& name, const std::string& object) const {
+  Handle attr = open_attribute(file_, object, name);
+  std::int64_t v = 0;
+  if (H5Aread(attr.get(), H5T_NATIVE_INT64, &v) < 0) fail("cannot read attribute " + name);
+  return v;
+}
+
+std::uint64_t ResultFile::uint_attribute(const std::string& name,
+                                        const std::string& object) const {
+  Handle attr = open_attribute(file_, object, name);
+  std::uint64_t v = 0;
+  if (H5Aread(attr.get(), H5T_NATIVE_UINT64, &v) < 0) fail("cannot read attribute " + name);
+  return v;
+}
+
+ResultFile::Array<double> ResultFile::read_double(const std::string& path) const {
+  return read_array<double>(file_, path, H5T_NATIVE_DOUBLE);
+}
+
+ResultFile::Array<std::int64_t> ResultFile::read_int(const std::string& path) const {
+  return read_array<std::int64_t>(file_, path, H5T_NATIVE_INT64);
+}
+
+std::vector<std::size_t> ResultFile::dims(const std::string& path) const {
+  if (!path_exists(file_, path)) fail("no dataset " + path);
+  Handle set(H5Dopen2(file_, path.c_str(), H5P_DEFAULT), H5Dclose, "cannot open dataset " + path);
+  Handle space(H5Dget_space(set.get()), H5Sclose, "cannot get space of " + path);
+  return space_dims(space.get());
+}
+
+std::vector<std::string> ResultFile::list(const std::string& group) const {
+  if (!path_exists(file_, group)) fail("no group " + group);
+  Handle g(H5Gopen2(file_, group.c_str(), H5P_DEFAULT), H5Gclose, "cannot open group " + group);
+  H5G_info_t info;
+  if (H5Gget_info(g.get(), &info) < 0) fail("cannot query group " + group);
+  std::vector<std::string> names;
+  for (hsize_t i = 0; i < info.nlinks; ++i) {
+    const ssize_t len = H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr,
+                                           0, H5P_DEFAULT);
+    if (len < 0) fail("cannot list group " + group);
+    std::string s(static_cast<std::size_t>(len) + 1, '\0');
+    H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, s.data(), s.size(),
+                       H5P_DEFAULT);
+    s.resize(static_cast<std::size_t>(len));
+    names.push_back(std::move(s));
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+std::vector<std::string> ResultFile::frame_names() const {
+  if (!path_exists(file_, "/frames")) return {};
+  auto names = list("/frames");
+  // Numeric order, so a run past 999999 frames still lists in order.
+  std::stable_sort(names.begin(), names.end(), [](const std::string& a, const std::string& c) {
+    return a.size() != c.size() ? a.size() < c.size() : a < c;
+  });
+  return names;
+}
+
+}  // namespace culm::output

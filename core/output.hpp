@@ -1,0 +1,153 @@
+#pragma once
+/// \file output.hpp
+/// Run results: one HDF5 file per run (DIR/result.h5) plus an XDMF index (DIR/result.xdmf)
+/// that ParaView opens, and a reader for tests and tools.
+///
+/// Layout of result.h5:
+///   root attributes  culm_version, backend, deck (strings), threads (int32), seed (uint64),
+///                    and any set_attribute() values (double)
+///   /particles       id (N) int64, type (N) int32, world (N) int32, radius (N), length (N);
+///                    group attribute type_names (string array, one per type index)
+///   /bonds           pairs (B,2) int64, type (B) int32 (empty datasets when B == 0)
+///   /frames/NNNNNN   position (N,3), quaternion (N,4: w x y z), velocity (N,3),
+///                    angular_velocity (N,3), axis (N,3), bond_intact (B) uint8, extras
+///                    (N) or (N,3); attributes time (double), step (int64)
+///   /series/NAME     time, value
+///   /curve           deflection (m), force (N)
+///
+/// A run writes result.h5.part (and curve.csv.part, result.xdmf.part) and renames them in
+/// commit(), so a killed run never leaves a file that looks complete.
+/// Standalone: depends on no other culm header.
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace culm::output {
+
+/// What produced the run; stored as root attributes.
+struct RunInfo {
+  std::string culm_version;  ///< culm version string
+  std::string backend;       ///< execution backend name
+  int threads = 1;           ///< threads used
+  std::uint64_t seed = 0;    ///< random seed of the run
+  std::string deck;          ///< resolved TOML deck text
+};
+
+/// Per-element data that does not change during the run (N particles, B bonds).
+struct StaticData {
+  std::vector<std::int64_t> id;    ///< N particle ids
+  std::vector<int> type;           ///< N type indices (into type_names)
+  std::vector<int> world;          ///< N world indices
+  std::vector<double> radius;      ///< N radii (m)
+  /// N total tip-to-tip capsule lengths (m); 0 for a sphere (then a sphere of the radius).
+  std::vector<double> length;
+  std::vector<std::int64_t> bond_pairs;  ///< 2B particle indices (0-based), pair by pair
+  std::vector<int> bond_type;            ///< B bond type indices
+  std::vector<std::string> type_names;   ///< name of each type index
+};
+
+/// One output frame. Pointers are borrowed for the duration of write_frame() only.
+struct Frame {
+  std::int64_t step = 0;
+  double time = 0;
+  const double* position = nullptr;          ///< 3N, x y z per particle
+  const double* quaternion = nullptr;        ///< 4N, w x y z (body z axis = capsule axis)
+  const double* velocity = nullptr;          ///< 3N
+  const double* angular_velocity = nullptr;  ///< 3N
+  const std::uint8_t* bond_intact = nullptr; ///< B (may be null when B == 0)
+  /// Optional per-particle fields, each N (scalar) or 3N (vector) values.
+  std::vector<std::pair<std::string, std::vector<double>>> extra;
+};
+
+/// Writes one run's results into a directory.
+///
+/// Usage: construct, write_frame() any number of times, optionally write_series(),
+/// write_curve(), set_attribute(), then commit(). Without commit() the destructor removes
+/// all partial files. Errors throw std::runtime_error (HDF5 or file system) or
+/// std::invalid_argument (inconsistent input).
+class ResultWriter {
+ public:
+  /// Creates dir if needed, opens dir/result.h5.part and writes the root attributes,
+  /// /particles and /bonds. Removes a result.h5, result.xdmf or curve.csv left in dir by
+  /// an earlier run, so the directory never mixes two runs.
+  ResultWriter(const std::filesystem::path& dir, const RunInfo& info, const StaticData& data);
+  /// Without commit(): closes and deletes the .part files; no result.h5/result.xdmf remains.
+  ~ResultWriter();
+  ResultWriter(const ResultWriter&) = delete;
+  ResultWriter& operator=(const ResultWriter&) = delete;
+  ResultWriter(ResultWriter&&) noexcept;
+  ResultWriter& operator=(ResultWriter&&) noexcept;
+
+  /// Appends /frames/NNNNNN (6 digits, counting frames from 0), including the derived
+  /// capsule axis R(q)*(0,0,1). Extra names must be valid HDF5 link names (no '/') and
+  /// not clash with the standard fields or each other.
+  void write_frame(const Frame& frame);
+  /// Writes /series/NAME/{time,value} (equal lengths; each name once).
+  void write_series(const std::string& name, const std::vector<double>& time,
+                    const std::vector<double>& value);
+  /// Writes /curve/{deflection,force} (m, N) and dir/curve.csv (deflection_mm,force_N).
+  /// Once per run.
+  void write_curve(const std::vector<double>& deflection_m, const std::vector<double>& force_N);
+  /// Sets (or replaces) a double root attribute, e.g. F_max_N.
+  void set_attribute(const std::string& name, double value);
+  /// Closes the file, renames result.h5.part -> result.h5 (and curve.csv), then writes
+  /// result.xdmf via a .part file. A second call does nothing.
+  void commit();
+  /// The output directory.
+  const std::filesystem::path& dir() const;
+  /// Number of frames written so far.
+  std::size_t frame_count() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Read-only access to a result file (tests and tools).
+/// Paths are absolute HDF5 paths ("/frames/000000/position"); errors throw std::runtime_error.
+class ResultFile {
+ public:
+  template <class T>
+  struct Array {
+    std::vector<T> data;            ///< row-major values
+    std::vector<std::size_t> dims;  ///< shape (1 entry for 1-D, 2 for 2-D)
+  };
+
+  explicit ResultFile(const std::filesystem::path& file);
+  ~ResultFile();
+  ResultFile(const ResultFile&) = delete;
+  ResultFile& operator=(const ResultFile&) = delete;
+
+  /// Whether a group or dataset exists at path.
+  bool exists(const std::string& path) const;
+  /// Whether object (group or dataset) carries attribute name.
+  bool has_attribute(const std::string& name, const std::string& object = "/") const;
+  /// A string attribute (variable or fixed length).
+  std::string string_attribute(const std::string& name, const std::string& object = "/") const;
+  /// A 1-D string array attribute.
+  std::vector<std::string> string_array_attribute(const std::string& name,
+                                                  const std::string& object = "/") const;
+  /// A numeric scalar attribute converted to double / int64.
+  double double_attribute(const std::string& name, const std::string& object = "/") const;
+  std::int64_t int_attribute(const std::string& name, const std::string& object = "/") const;
+  /// An unsigned integer attribute (e.g. the 64-bit seed).
+  std::uint64_t uint_attribute(const std::string& name, const std::string& object = "/") const;
+  /// A numeric dataset converted to double / int64, with its shape.
+  Array<double> read_double(const std::string& path) const;
+  Array<std::int64_t> read_int(const std::string& path) const;
+  /// Shape of a dataset.
+  std::vector<std::size_t> dims(const std::string& path) const;
+  /// Member names of a group, sorted.
+  std::vector<std::string> list(const std::string& group) const;
+  /// Names of the frame groups under /frames, in frame order (empty when none).
+  std::vector<std::string> frame_names() const;
+
+ private:
+  std::int64_t file_ = -1;  // hid_t
+};
+
+}  // namespace culm::output

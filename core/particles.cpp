@@ -1,0 +1,134 @@
+#include "core/particles.hpp"
+
+#include "kernels/integrator.hpp"
+
+namespace culm {
+
+void ParticleStore::grow(Index cap) {
+  // Arrays keep host copies in sync: copy out, resize, copy back.
+  auto keep = [cap](auto& a) {
+    auto vec = a.to_vector();
+    vec.resize(static_cast<std::size_t>(cap));
+    a.assign(vec);
+  };
+  keep(x); keep(v); keep(L); keep(w); keep(f); keep(t); keep(inv_inertia); keep(q);
+  keep(mass); keep(radius); keep(hl); keep(type); keep(world); keep(frozen); keep(id);
+  cap_ = cap;
+}
+
+void ParticleStore::reserve(Index n) {
+  if (n > cap_) grow(n);
+}
+
+ParticleIndex ParticleStore::add(const ParticleSpec& s) {
+  if (n_ == cap_) grow(cap_ < 16 ? 16 : 2 * cap_);
+  const Index k = n_++;
+  const double hl_ = s.length > 2.0 * s.radius ? 0.5 * s.length - s.radius : 0.0;
+  const auto in = kernels::capsule_inertia(s.density, s.radius, 2.0 * hl_);
+  x[k] = s.position;
+  q[k] = math::normalized(s.orientation);
+  v[k] = s.velocity;
+  w[k] = s.angular_velocity;
+  // L = R I R^T w
+  const Vec3 wb = math::rotate_inv(q[k], s.angular_velocity);
+  L[k] = math::rotate(q[k], Vec3{in.It * wb.x, in.It * wb.y, in.Ia * wb.z});
+  f[k] = Vec3{};
+  t[k] = Vec3{};
+  inv_inertia[k] = Vec3{1.0 / in.It, 1.0 / in.It, 1.0 / in.Ia};
+  mass[k] = in.mass;
+  radius[k] = s.radius;
+  hl[k] = hl_;
+  type[k] = s.type;
+  world[k] = s.world;
+  frozen[k] = s.frozen ? 1 : 0;
+  id[k] = s.id >= 0 ? s.id : next_id_;
+  if (id[k] >= next_id_) next_id_ = id[k] + 1;
+  return static_cast<ParticleIndex>(k);
+}
+
+void ParticleStore::to_device() {
+  x.to_device(); v.to_device(); L.to_device(); w.to_device(); f.to_device(); t.to_device();
+  inv_inertia.to_device(); q.to_device(); mass.to_device(); radius.to_device(); hl.to_device();
+  type.to_device(); world.to_device(); frozen.to_device(); id.to_device();
+}
+void ParticleStore::to_host() {
+  x.to_host(); v.to_host(); L.to_host(); w.to_host(); f.to_host(); t.to_host(); q.to_host();
+}
+
+kernels::ParticleView ParticleStore::view() {
+  kernels::ParticleView p;
+  p.n = n_;
+  auto cut = [this](auto s) { s.n = n_; return s; };
+  p.x = cut(x.span()); p.v = cut(v.span()); p.L = cut(L.span()); p.w = cut(w.span());
+  p.f = cut(f.span()); p.t = cut(t.span()); p.q = cut(q.span());
+  p.mass = cut(mass.span()); p.radius = cut(radius.span()); p.hl = cut(hl.span());
+  p.inv_inertia = cut(inv_inertia.span()); p.type = cut(type.span()); p.world = cut(world.span());
+  p.frozen = cut(frozen.span());
+  return p;
+}
+
+std::size_t ParticleStore::bytes() const {
+  return x.bytes() + v.bytes() + L.bytes() + w.bytes() + f.bytes() + t.bytes() + inv_inertia.bytes() +
+         q.bytes() + mass.bytes() + radius.bytes() + hl.bytes() + type.bytes() + world.bytes() +
+         frozen.bytes() + id.bytes();
+}
+
+void BondStore::grow(Index cap) {
+  auto keep = [cap](auto& a) {
+    auto vec = a.to_vector();
+    vec.resize(static_cast<std::size_t>(cap));
+    a.assign(vec);
+  };
+  keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(params); keep(state);
+  keep(status); keep(F); keep(Ti); keep(Tj);
+  cap_ = cap;
+}
+
+BondIndex BondStore::add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const kernels::BondParams& p, Vec3 n0) {
+  if (n_ == cap_) grow(cap_ < 16 ? 16 : 2 * cap_);
+  const Index k = n_++;
+  i[k] = pi; j[k] = pj; type[k] = bond_type;
+  anchor_i[k] = ai; anchor_j[k] = aj;
+  params[k] = p;
+  kernels::BondState s;
+  s.n_prev = n0;
+  state[k] = s;
+  status[k] = kernels::kBondIntact;
+  F[k] = Vec3{}; Ti[k] = Vec3{}; Tj[k] = Vec3{};
+  return k;
+}
+
+void BondStore::to_device() {
+  i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
+  params.to_device(); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
+}
+void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); }
+
+kernels::BondView BondStore::view() {
+  kernels::BondView b;
+  b.n = n_;
+  auto cut = [this](auto s) { s.n = n_; return s; };
+  b.i = cut(i.span()); b.j = cut(j.span()); b.type = cut(type.span());
+  b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
+  b.params = cut(params.span()); b.state = cut(state.span()); b.status = cut(status.span());
+  b.F = cut(F.span()); b.Ti = cut(Ti.span()); b.Tj = cut(Tj.span());
+  return b;
+}
+
+std::size_t BondStore::bytes() const {
+  return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + params.bytes() +
+         state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes();
+}
+
+void BondStore::count(Index& intact, Index& tension, Index& shear) {
+  status.to_host();
+  intact = tension = shear = 0;
+  for (Index k = 0; k < n_; ++k) {
+    const unsigned char s = status[k];
+    if (s == kernels::kBondIntact) ++intact;
+    else if (s == kernels::kBondBrokenTension) ++tension;
+    else ++shear;
+  }
+}
+
+}  // namespace culm

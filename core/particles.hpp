@@ -1,0 +1,87 @@
+#pragma once
+/// \file particles.hpp
+/// Structure-of-arrays stores: particles (capsules; a sphere has zero straight length)
+/// and bonds. Fields are named; each is a backend::Array. Every particle and bond carries
+/// a world index (DESIGN.md, Worlds).
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "backends/backend.hpp"
+#include "kernels/views.hpp"
+
+namespace culm {
+using backend::Array;
+using backend::Index;
+using math::Quat;
+using math::Vec3;
+using ParticleIndex = std::int32_t;
+using BondIndex = std::int64_t;
+
+/// What a caller gives to add one particle.
+struct ParticleSpec {
+  Vec3 position;
+  Quat orientation;          ///< body z = capsule axis
+  Vec3 velocity, angular_velocity;
+  double radius = 0;
+  double length = 0;         ///< tip-to-tip; <= 2 r means a sphere
+  double density = 0;
+  int type = 0, world = 0;
+  bool frozen = false;
+  std::int64_t id = -1;      ///< -1: next free id
+};
+
+class ParticleStore {
+ public:
+  Array<Vec3> x, v, L, w, f, t, inv_inertia;
+  Array<Quat> q;
+  Array<double> mass, radius, hl;
+  Array<int> type, world;
+  Array<unsigned char> frozen;
+  Array<std::int64_t> id;
+
+  Index size() const { return n_; }
+  /// Append a particle (host side); call sync() before stepping.
+  ParticleIndex add(const ParticleSpec& s);
+  void reserve(Index n);
+  /// Push host edits to the execution space.
+  void to_device();
+  void to_host();
+  kernels::ParticleView view();
+  /// Transverse and axial moments of inertia of particle k (host).
+  double inertia_transverse(Index k) const { return 1.0 / inv_inertia[k].x; }
+  double inertia_axial(Index k) const { return 1.0 / inv_inertia[k].z; }
+  /// Total tip-to-tip length of particle k.
+  double length(Index k) const { return 2.0 * (hl[k] + radius[k]); }
+  std::size_t bytes() const;
+
+ private:
+  void grow(Index cap);
+  Index n_ = 0, cap_ = 0;
+  std::int64_t next_id_ = 0;
+};
+
+class BondStore {
+ public:
+  Array<int> i, j, type;
+  Array<Vec3> anchor_i, anchor_j;
+  Array<kernels::BondParams> params;
+  Array<kernels::BondState> state;
+  Array<unsigned char> status;
+  Array<Vec3> F, Ti, Tj;
+
+  Index size() const { return n_; }
+  BondIndex add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const kernels::BondParams& p, Vec3 n0);
+  void to_device();
+  void to_host();
+  kernels::BondView view();
+  std::size_t bytes() const;
+  /// Counts of intact, tension-broken and shear-broken bonds (host copy of status).
+  void count(Index& intact, Index& tension, Index& shear);
+
+ private:
+  void grow(Index cap);
+  Index n_ = 0, cap_ = 0;
+};
+
+}  // namespace culm

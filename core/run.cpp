@@ -1,0 +1,167 @@
+#include "core/run.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <unistd.h>
+
+#include "culm/config.hpp"
+
+namespace culm {
+
+double wall_time() {
+  using namespace std::chrono;
+  return duration<double>(steady_clock::now().time_since_epoch()).count();
+}
+
+Progress::Progress(std::int64_t total, bool enabled, std::string label)
+    : total_(total), enabled_(enabled && isatty(2)), label_(std::move(label)), t0_(wall_time()), last_(t0_) {}
+
+void Progress::update(std::int64_t done) {
+  if (!enabled_) return;
+  const double now = wall_time();
+  if (now - last_ < 0.5) return;
+  last_ = now;
+  const double rate = done / std::max(1e-9, now - t0_);
+  const double left = (total_ - done) / std::max(1e-9, rate);
+  std::fprintf(stderr, "\r%s %5.1f%%  %.3g steps/s  %.0f s left   ", label_.c_str(),
+               100.0 * done / std::max<std::int64_t>(1, total_), rate, left);
+  std::fflush(stderr);
+}
+
+void Progress::finish() {
+  if (!enabled_) return;
+  std::fprintf(stderr, "\r%s 100.0%%  done in %.1f s                    \n", label_.c_str(), wall_time() - t0_);
+}
+
+output::StaticData static_data(Simulation& sim) {
+  output::StaticData d;
+  ParticleStore& P = sim.particles;
+  const Index n = P.size();
+  for (Index k = 0; k < n; ++k) {
+    d.id.push_back(P.id[k]);
+    d.type.push_back(P.type[k]);
+    d.world.push_back(P.world[k]);
+    d.radius.push_back(P.radius[k]);
+    d.length.push_back(P.hl[k] > 0 ? P.length(k) : 0.0);
+  }
+  BondStore& B = sim.bonds;
+  for (Index k = 0; k < B.size(); ++k) {
+    d.bond_pairs.push_back(B.i[k]);
+    d.bond_pairs.push_back(B.j[k]);
+    d.bond_type.push_back(B.type[k]);
+  }
+  d.type_names = type_names(sim);
+  return d;
+}
+
+void write_frame(output::ResultWriter& w, Simulation& sim) {
+  ParticleStore& P = sim.particles;
+  P.to_host();
+  sim.bonds.to_host();
+  const Index n = P.size();
+  std::vector<double> pos(3 * n), quat(4 * n), vel(3 * n), ang(3 * n), force(3 * n);
+  for (Index k = 0; k < n; ++k) {
+    for (int d = 0; d < 3; ++d) {
+      pos[3 * k + d] = P.x[k][d];
+      vel[3 * k + d] = P.v[k][d];
+      ang[3 * k + d] = P.w[k][d];
+      force[3 * k + d] = P.f[k][d];
+    }
+    const Quat q = P.q[k];
+    quat[4 * k] = q.w; quat[4 * k + 1] = q.x; quat[4 * k + 2] = q.y; quat[4 * k + 3] = q.z;
+  }
+  std::vector<std::uint8_t> intact(static_cast<std::size_t>(sim.bonds.size()));
+  for (Index k = 0; k < sim.bonds.size(); ++k) intact[k] = sim.bonds.status[k] == kernels::kBondIntact ? 1 : 0;
+  output::Frame f;
+  f.step = sim.step_count();
+  f.time = sim.time();
+  f.position = pos.data();
+  f.quaternion = quat.data();
+  f.velocity = vel.data();
+  f.angular_velocity = ang.data();
+  f.bond_intact = intact.empty() ? nullptr : intact.data();
+  f.extra.emplace_back("force", std::move(force));
+  w.write_frame(f);
+}
+
+output::RunInfo run_info(const Deck& deck, std::uint64_t seed) {
+  output::RunInfo r;
+  r.culm_version = std::string(CULM_VERSION) + " (" + CULM_GIT_HASH + ")";
+  r.backend = backend::name();
+  r.threads = backend::concurrency();
+  r.seed = seed;
+  r.deck = deck.text();
+  return r;
+}
+
+void SeriesRecorder::sample(Simulation& sim) {
+  time.push_back(sim.time());
+  for (std::size_t g = 0; g < sim.geometries.size(); ++g) {
+    const Vec3 f = sim.geometry_force(static_cast<int>(g));
+    const std::string& nm = sim.geometries[g].name;
+    values[nm + "_force_x"].push_back(f.x);
+    values[nm + "_force_y"].push_back(f.y);
+    values[nm + "_force_z"].push_back(f.z);
+  }
+  if (sim.bonds.size() > 0) {
+    Index intact, ten, sh;
+    sim.bonds.count(intact, ten, sh);
+    values["bonds_broken_tension"].push_back(static_cast<double>(ten));
+    values["bonds_broken_shear"].push_back(static_cast<double>(sh));
+  }
+  values["kinetic_energy"].push_back(sim.kinetic_energy());
+}
+
+void SeriesRecorder::write(output::ResultWriter& w) const {
+  for (const auto& kv : values) w.write_series(kv.first, time, kv.second);
+}
+
+RunSummary run_scene(Deck& deck, const RunOptions& opt) {
+  Simulation sim;
+  PhysicsSetup setup;
+  build_scene(deck, sim, setup);
+  if (opt.seed >= 0) setup.seed = static_cast<std::uint64_t>(opt.seed);
+  sim.initialize();
+  const std::int64_t nsteps = static_cast<std::int64_t>(std::llround(setup.duration / sim.dt()));
+  const std::int64_t every = setup.output_interval > 0
+                                 ? std::max<std::int64_t>(1, std::llround(setup.output_interval / sim.dt()))
+                                 : std::max<std::int64_t>(1, nsteps);
+  std::unique_ptr<output::ResultWriter> w;
+  if (opt.write_output && setup.output_enabled) {
+    w = std::make_unique<output::ResultWriter>(opt.out_dir, run_info(deck, setup.seed), static_data(sim));
+    write_frame(*w, sim);
+  }
+  SeriesRecorder series;
+  const std::int64_t series_every = std::max<std::int64_t>(1, every / 10);
+  Progress progress(nsteps, !opt.quiet, "run");
+  const double t0 = wall_time();
+  for (std::int64_t s = 1; s <= nsteps; ++s) {
+    sim.step();
+    if (s % series_every == 0 || s == nsteps) series.sample(sim);
+    if (w && (s % every == 0 || s == nsteps)) write_frame(*w, sim);
+    progress.update(s);
+  }
+  const double wall = wall_time() - t0;
+  progress.finish();
+  RunSummary r;
+  r.steps = nsteps;
+  r.sim_time = sim.time();
+  r.dt = sim.dt();
+  r.wall_s = wall;
+  r.elements = sim.particles.size();
+  r.bonds = sim.bonds.size();
+  Index intact;
+  sim.bonds.count(intact, r.broken_tension, r.broken_shear);
+  r.element_steps_per_s = wall > 0 ? static_cast<double>(r.elements) * nsteps / wall : 0;
+  r.kinetic_energy = sim.kinetic_energy();
+  r.bytes = sim.bytes();
+  if (w) {
+    series.write(*w);
+    w->commit();
+    r.result = opt.out_dir / "result.h5";
+  }
+  return r;
+}
+
+}  // namespace culm

@@ -1,0 +1,69 @@
+#pragma once
+/// \file run.hpp
+/// Running a simulation to its end: output frames and series, progress on a terminal,
+/// the one-line summary. Used by `culm run`, `culm bend` and the calibration module.
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "core/deck.hpp"
+#include "core/output.hpp"
+#include "core/scene.hpp"
+#include "core/simulation.hpp"
+
+namespace culm {
+
+struct RunOptions {
+  std::filesystem::path out_dir = "out";
+  int threads = 0;          ///< 0: backend default
+  bool quiet = false;       ///< no progress
+  bool write_output = true; ///< HDF5/XDMF files
+  long seed = -1;           ///< >= 0 overrides simulation.seed
+};
+
+struct RunSummary {
+  std::int64_t steps = 0;
+  double sim_time = 0, dt = 0, wall_s = 0, element_steps_per_s = 0;
+  Index elements = 0, bonds = 0, broken_tension = 0, broken_shear = 0;
+  double kinetic_energy = 0;
+  std::size_t bytes = 0;
+  std::filesystem::path result;
+};
+
+/// Shows percent, steps per second and time left on a terminal (stderr), twice a second.
+class Progress {
+ public:
+  Progress(std::int64_t total, bool enabled, std::string label);
+  void update(std::int64_t done);
+  void finish();
+ private:
+  std::int64_t total_;
+  bool enabled_;
+  std::string label_;
+  double t0_, last_;
+};
+
+/// Wall clock in seconds.
+double wall_time();
+
+/// Static particle and bond data for the writer.
+output::StaticData static_data(Simulation& sim);
+/// One output frame of the current state.
+void write_frame(output::ResultWriter& w, Simulation& sim);
+/// Run info for the writer.
+output::RunInfo run_info(const Deck& deck, std::uint64_t seed);
+
+/// `culm run`: build the scene from the deck, run it for its duration with output.
+RunSummary run_scene(Deck& deck, const RunOptions& opt);
+
+/// Time series sampled during a run (geometry forces, broken bonds, energy).
+struct SeriesRecorder {
+  std::vector<double> time;
+  std::map<std::string, std::vector<double>> values;
+  void sample(Simulation& sim);
+  void write(output::ResultWriter& w) const;
+};
+
+}  // namespace culm

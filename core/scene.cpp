@@ -1,0 +1,251 @@
+#include "core/scene.hpp"
+
+#include <cmath>
+#include <random>
+#include <set>
+
+namespace culm {
+using namespace math;
+
+std::vector<std::string> type_names(const Simulation& sim) {
+  std::vector<std::string> n;
+  for (const auto& m : sim.tables.materials) n.push_back(m.name);
+  return n;
+}
+
+namespace {
+/// "a-b" -> material indices, or fail at that key.
+std::pair<int, int> pair_of(Section& s, const std::string& key, const Simulation& sim) {
+  const auto dash = key.find('-');
+  if (dash == std::string::npos || key.find('-', dash + 1) != std::string::npos)
+    s.fail(key, "expected a material pair written MATERIAL-MATERIAL");
+  const std::string a = key.substr(0, dash), b = key.substr(dash + 1);
+  const int ia = sim.tables.find(a), ib = sim.tables.find(b);
+  if (ia < 0 || ib < 0)
+    s.fail(key, "the type pair '" + key + "' does not exist: no material named '" + (ia < 0 ? a : b) + "'");
+  return {ia, ib};
+}
+}  // namespace
+
+void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_keys) {
+  Section root(deck, deck.root, "");
+  {
+    Section s = root.sub("simulation");
+    Settings& st = sim.settings;
+    if (scene_keys) setup.duration = s.number("duration", Range::positive());
+    st.dt = s.number("dt", 0.0, Range::nonnegative());
+    st.dt_fraction = s.number("dt_fraction", 0.2, Range::open_closed(0, 1));
+    st.gravity = s.vec3("gravity", Vec3{0, 0, -9.81});
+    st.skin = s.number("skin", 0.0, Range::nonnegative());
+    st.integrator = s.text("integrator", "verlet", {"verlet", "euler"}) == "euler" ? Integrator::Euler : Integrator::Verlet;
+    st.max_speed = s.number("max_speed", 500.0, Range::positive());
+    setup.seed = static_cast<std::uint64_t>(s.integer("seed", 0, 0, 2147483647L));
+    s.done();
+  }
+  {
+    Section s = root.sub("materials");
+    for (const auto& name : s.keys()) {
+      if (name.find('-') != std::string::npos || name.find('.') != std::string::npos)
+        s.fail(name, "a material name may not contain '-' or '.'");
+      Section m = s.sub(name);
+      Material mat;
+      mat.name = name;
+      mat.youngs_modulus = m.number("youngs_modulus", Range::positive());
+      mat.poisson = m.number("poisson", Range::open(-1.0, 0.5));
+      mat.density = m.number("density", Range::positive());
+      m.done();
+      sim.tables.materials.push_back(mat);
+    }
+    if (sim.tables.materials.empty()) root.fail("materials", "at least one material is needed ([materials.NAME])");
+    s.done();
+  }
+  sim.tables.resize(1);
+  {
+    Section s = root.sub("contacts");
+    auto read_pair = [&](Section& c) {
+      PairCoefficients pc;
+      pc.restitution = c.number("restitution", Range::open_closed(0, 1));
+      pc.static_friction = c.number("static_friction", Range::nonnegative());
+      pc.rolling_friction = c.number("rolling_friction", 0.0, Range::nonnegative());
+      pc.defined = true;
+      c.done();
+      return pc;
+    };
+    PairCoefficients def;
+    bool have_def = false;
+    for (const auto& key : s.keys()) {
+      if (key == "default") { Section c = s.sub(key); def = read_pair(c); have_def = true; continue; }
+      const auto p = pair_of(s, key, sim);
+      Section c = s.sub(key);
+      sim.tables.set_contact(0, p.first, p.second, read_pair(c));
+    }
+    if (have_def) {
+      const int T = sim.tables.ntypes();
+      for (int a = 0; a < T; ++a)
+        for (int b = 0; b < T; ++b)
+          if (!sim.tables.contact[sim.tables.idx(0, a, b)].defined) sim.tables.contact[sim.tables.idx(0, a, b)] = def;
+    }
+    s.done();
+  }
+  {
+    Section s = root.sub("bonds");
+    setup.bond_creation = s.text("creation", "contact", {"contact", "none"});
+    setup.bond_factor = s.number("contact_radius_factor", 1.1, Range::closed(1.0, 2.0));
+    sim.settings.bond_moment_feedback = s.flag("moment_feedback", true);
+    sim.settings.bond_damping = s.number("damping", 0.0, Range::closed(0.0, 1.0));
+    for (const auto& key : s.keys()) {
+      if (key == "creation" || key == "contact_radius_factor" || key == "moment_feedback" || key == "damping") continue;
+      const auto p = pair_of(s, key, sim);
+      Section b = s.sub(key);
+      BondPairParams bp;
+      bp.normal_stiffness = b.number("normal_stiffness", Range::positive());
+      bp.shear_stiffness = b.number("shear_stiffness", Range::positive());
+      bp.normal_strength = b.number("normal_strength", Range::positive());
+      bp.shear_strength = b.number("shear_strength", Range::positive());
+      bp.disk_scale = b.number("disk_scale", Range::positive());
+      bp.defined = true;
+      b.done();
+      sim.tables.set_bond(0, p.first, p.second, bp);
+    }
+    s.done();
+  }
+  if (scene_keys) {
+    Section s = root.sub("templates");
+    for (const auto& name : s.keys()) {
+      Section t = s.sub(name);
+      Template tp;
+      tp.name = name;
+      const std::string mat = t.text("material");
+      tp.type = sim.tables.find(mat);
+      if (tp.type < 0) t.fail("material", "no material named '" + mat + "'");
+      tp.radius = t.number("radius", Range::positive());
+      tp.length = t.number("length", 0.0, Range::nonnegative());
+      if (tp.length > 0 && tp.length < 2 * tp.radius)
+        t.fail("length", "expected 0 (a sphere) or a tip-to-tip length >= 2 radius");
+      t.done();
+      setup.templates[name] = tp;
+    }
+    s.done();
+  }
+  {
+    Section s = root.sub("output");
+    setup.output_interval = s.number("interval", 0.0, Range::nonnegative());
+    setup.output_enabled = s.flag("enabled", true);
+    s.done();
+  }
+}
+
+Geometry read_geometry(Section& s, const Simulation& sim, Geometry::Kind kind) {
+  Geometry g;
+  g.kind = kind;
+  g.name = s.text("name");
+  const std::string mat = s.text("material");
+  g.type = sim.tables.find(mat);
+  if (g.type < 0) s.fail("material", "no material named '" + mat + "'");
+  if (kind == Geometry::Plane) {
+    g.origin = s.vec3("point");
+    g.dir = s.vec3("normal");
+  } else {
+    g.origin = s.vec3("center");
+    g.dir = s.vec3("axis");
+    g.radius = s.number("radius", Range::positive());
+    g.length = s.number("length", Range::positive());
+  }
+  if (norm(g.dir) <= 0) s.fail(kind == Geometry::Plane ? "normal" : "axis", "expected a non-zero vector");
+  g.dir = unit(g.dir);
+  g.velocity = s.vec3("velocity", Vec3{0, 0, 0});
+  g.move_start = s.number("move_start", 0.0, Range::nonnegative());
+  g.move_end = s.number("move_end", 1e300, Range::nonnegative());
+  s.done();
+  return g;
+}
+
+void finish_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
+  std::set<int> ptypes, used;
+  for (Index k = 0; k < sim.particles.size(); ++k) ptypes.insert(sim.particles.type[k]);
+  used = ptypes;
+  for (const auto& g : sim.geometries) used.insert(g.type);
+  // particle-particle and particle-geometry pairs interact; geometry-geometry pairs do not
+  for (int a : ptypes)
+    for (int b : used) {
+      if (ptypes.count(b) && b < a) continue;
+      if (!sim.tables.contact[sim.tables.idx(0, a, b)].defined)
+        throw DeckError(deck.file + ": contacts: no coefficients for the pair '" + sim.tables.materials[a].name + "-" +
+                        sim.tables.materials[b].name + "' in use (add [contacts." + sim.tables.materials[a].name + "-" +
+                        sim.tables.materials[b].name + "] or [contacts.default])");
+    }
+  if (setup.bond_creation == "contact") sim.create_bonds_by_contact(setup.bond_factor);
+}
+
+void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
+  read_physics(deck, sim, setup, true);
+  Section root(deck, deck.root, "");
+  for (const char* k : {"simulation", "materials", "contacts", "bonds", "templates", "output"}) root.accept(k);
+  auto get_template = [&](Section& s) -> const Template& {
+    const std::string t = s.text("template");
+    auto it = setup.templates.find(t);
+    if (it == setup.templates.end()) s.fail("template", "no template named '" + t + "' ([templates." + t + "])");
+    return it->second;
+  };
+  auto orientation = [&](Section& s) {
+    if (s.has("orientation") && s.has("axis")) s.fail("axis", "give either orientation (a quaternion) or axis, not both");
+    if (s.has("orientation")) {
+      const auto q = s.numbers("orientation", 4, 4);
+      const Quat qq{q[0], q[1], q[2], q[3]};
+      if (std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) <= 0)
+        s.fail("orientation", "expected a non-zero quaternion [w, x, y, z]");
+      return normalized(qq);
+    }
+    const Vec3 a = s.vec3("axis", Vec3{0, 0, 1});
+    if (norm(a) <= 0) s.fail("axis", "expected a non-zero vector");
+    return from_two_vectors(Vec3{0, 0, 1}, a);
+  };
+  for (Section& s : root.tables("particles")) {
+    const Template& t = get_template(s);
+    ParticleSpec p;
+    p.position = s.vec3("position");
+    p.orientation = orientation(s);
+    p.velocity = s.vec3("velocity", Vec3{});
+    p.angular_velocity = s.vec3("angular_velocity", Vec3{});
+    p.frozen = s.flag("fixed", false);
+    p.radius = t.radius; p.length = t.length; p.type = t.type;
+    p.density = sim.tables.materials[t.type].density;
+    s.done();
+    sim.particles.add(p);
+  }
+  // lattice blocks: nx x ny x nz elements, optional random velocity jitter from the seed
+  std::mt19937_64 rng(setup.seed);
+  for (Section& s : root.tables("blocks")) {
+    const Template& t = get_template(s);
+    const auto cnt = s.numbers("count", 3, 3);
+    for (double c : cnt)
+      if (c < 1 || c != std::floor(c)) s.fail("count", "expected three positive integers");
+    const Vec3 origin = s.vec3("origin");
+    const Vec3 spacing = s.vec3("spacing");
+    if (spacing.x <= 0 || spacing.y <= 0 || spacing.z <= 0) s.fail("spacing", "expected three positive numbers");
+    const Quat q = orientation(s);
+    const Vec3 vel = s.vec3("velocity", Vec3{});
+    const double jitter = s.number("velocity_jitter", 0.0, Range::nonnegative());
+    s.done();
+    std::uniform_real_distribution<double> U(-jitter, jitter);
+    for (int k = 0; k < static_cast<int>(cnt[2]); ++k)
+      for (int j = 0; j < static_cast<int>(cnt[1]); ++j)
+        for (int i = 0; i < static_cast<int>(cnt[0]); ++i) {
+          ParticleSpec p;
+          p.position = origin + Vec3{i * spacing.x, j * spacing.y, k * spacing.z};
+          p.orientation = q;
+          p.velocity = vel;
+          if (jitter > 0) p.velocity += Vec3{U(rng), U(rng), U(rng)};
+          p.radius = t.radius; p.length = t.length; p.type = t.type;
+          p.density = sim.tables.materials[t.type].density;
+          sim.particles.add(p);
+        }
+  }
+  for (Section& s : root.tables("planes")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Plane));
+  for (Section& s : root.tables("rollers")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Roller));
+  root.done();
+  if (sim.particles.size() == 0) throw DeckError(deck.file + ": the scene has no particles ([[particles]] or [[blocks]])");
+  finish_physics(deck, sim, setup);
+}
+
+}  // namespace culm

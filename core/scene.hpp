@@ -1,0 +1,46 @@
+#pragma once
+/// \file scene.hpp
+/// From a deck to a Simulation: the physics sections shared by every deck
+/// ([simulation], [materials], [contacts], [bonds], [templates]) and the scene sections of
+/// `culm run` ([[particles]], [[blocks]], [[planes]], [[rollers]], [output]).
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "core/deck.hpp"
+#include "core/simulation.hpp"
+
+namespace culm {
+
+/// An element template: material (type), radius and tip-to-tip length.
+struct Template {
+  std::string name;
+  int type = 0;
+  double radius = 0, length = 0;
+};
+
+struct PhysicsSetup {
+  std::map<std::string, Template> templates;
+  double duration = 0;
+  double output_interval = 0;
+  bool output_enabled = true;
+  std::uint64_t seed = 0;
+  std::string bond_creation = "contact";  ///< "contact" or "none"
+  double bond_factor = 1.1;
+};
+
+/// Reads [simulation], [materials], [contacts], [bonds], [templates] and [output] into sim.
+/// `required_materials` must exist (the stalk decks need internode, node, steel).
+void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_keys = true);
+/// After particles and geometries are in place: checks that every pair of types in use
+/// has contact coefficients, then creates the bonds (creation rule or none).
+void finish_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup);
+/// culm run: the whole scene deck.
+void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup);
+/// Names of the types (materials) of the simulation.
+std::vector<std::string> type_names(const Simulation& sim);
+/// Geometry from a [[planes]] or [[rollers]] entry.
+Geometry read_geometry(Section& s, const Simulation& sim, Geometry::Kind kind);
+
+}  // namespace culm

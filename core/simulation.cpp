@@ -1,0 +1,437 @@
+#include "core/simulation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+namespace culm {
+using namespace math;
+using kernels::ContactParams;
+
+void Tables::resize(int nworlds) {
+  worlds = nworlds;
+  const std::size_t n = static_cast<std::size_t>(nworlds) * materials.size() * materials.size();
+  contact.assign(n, PairCoefficients{});
+  bond.assign(n, BondPairParams{});
+}
+
+int Tables::find(const std::string& name) const {
+  for (std::size_t k = 0; k < materials.size(); ++k)
+    if (materials[k].name == name) return static_cast<int>(k);
+  return -1;
+}
+
+ContactParams Tables::contact_params(int world, int a, int b) const {
+  const Material& A = materials[a];
+  const Material& B = materials[b];
+  const PairCoefficients& c = contact[idx(world, a, b)];
+  ContactParams p;
+  p.Estar = 1.0 / ((1 - A.poisson * A.poisson) / A.youngs_modulus + (1 - B.poisson * B.poisson) / B.youngs_modulus);
+  p.Gstar = 1.0 / (2 * (2 - A.poisson) * (1 + A.poisson) / A.youngs_modulus +
+                   2 * (2 - B.poisson) * (1 + B.poisson) / B.youngs_modulus);
+  p.beta = kernels::restitution_beta(c.restitution);
+  p.mu_s = c.static_friction;
+  p.mu_r = c.rolling_friction;
+  return p;
+}
+
+Vec3 Geometry::displacement(double t) const {
+  const double tm = std::clamp(t, move_start, std::max(move_start, move_end)) - move_start;
+  return tm * velocity;
+}
+Vec3 Geometry::velocity_at(double t) const {
+  return (t >= move_start && t < move_end) ? velocity : Vec3{0, 0, 0};
+}
+
+double TimeStepInfo::recommended(double fraction) const {
+  double dt = fraction * rayleigh_min;
+  // bond oscillator: 0.1 of the two-body period bound 2 sqrt(m*/k) = 0.2 sqrt(m*/k)
+  if (bond_min < 1e299) dt = std::min(dt, 0.1 * bond_min);
+  return dt;
+}
+
+TimeStepInfo Simulation::time_step_info() const {
+  TimeStepInfo info;
+  info.rayleigh_min = 1e300;
+  const int T = tables.ntypes();
+  std::vector<double> rmin(static_cast<std::size_t>(T), 1e300);
+  for (Index k = 0; k < particles.size(); ++k)
+    rmin[particles.type[k]] = std::min(rmin[particles.type[k]], particles.radius[k]);
+  for (int a = 0; a < T; ++a) {
+    if (rmin[a] >= 1e299) continue;
+    const Material& m = tables.materials[a];
+    const double tr = pi * rmin[a] * std::sqrt(m.density / m.shear_modulus()) / (0.1631 * m.poisson + 0.8766);
+    info.rayleigh_min = std::min(info.rayleigh_min, tr);
+  }
+  for (Index k = 0; k < bonds.size(); ++k) {
+    const int i = bonds.i[k], j = bonds.j[k];
+    const double ms = particles.mass[i] * particles.mass[j] / (particles.mass[i] + particles.mass[j]);
+    const kernels::BondParams& p = bonds.params[k];
+    const double kn = std::max(p.Sn, p.St) * p.A();
+    if (kn > 0) info.bond_min = std::min(info.bond_min, 2.0 * std::sqrt(ms / kn));
+  }
+  return info;
+}
+
+namespace {
+/// Cell-list candidate search on host data: rows (CSR by i) of j > i in the same world
+/// whose axis segments are closer than r_i + r_j + `extra`, each row sorted by j. Cells
+/// are sized by the bounding spheres, so no pair can be missed.
+void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& off, std::vector<int>& nbr) {
+  const Index n = P.size();
+  off.assign(static_cast<std::size_t>(n + 1), 0);
+  nbr.clear();
+  if (n == 0) return;
+  double rbmax = 0;
+  Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
+  for (Index k = 0; k < n; ++k) {
+    rbmax = std::max(rbmax, P.radius[k] + P.hl[k]);
+    const Vec3 x = P.x[k];
+    for (int d = 0; d < 3; ++d) { lo[d] = std::min(lo[d], x[d]); hi[d] = std::max(hi[d], x[d]); }
+  }
+  double cell = 2.0 * rbmax + extra;
+  long dims[3];
+  auto size_grid = [&]() {
+    long total = 1;
+    for (int d = 0; d < 3; ++d) { dims[d] = static_cast<long>((hi[d] - lo[d]) / cell) + 1; total *= dims[d]; }
+    return total;
+  };
+  // Sparse clouds (far-apart worlds) would make a dense grid huge: coarsen it.
+  while (size_grid() > 8 * n + 64) cell *= 1.5;
+  const long ncell = dims[0] * dims[1] * dims[2];
+  std::vector<long> cell_of(static_cast<std::size_t>(n));
+  std::vector<Index> start(static_cast<std::size_t>(ncell + 1), 0);
+  for (Index k = 0; k < n; ++k) {
+    long c[3];
+    for (int d = 0; d < 3; ++d) c[d] = std::min(dims[d] - 1, static_cast<long>((P.x[k][d] - lo[d]) / cell));
+    cell_of[k] = (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+    start[cell_of[k] + 1]++;
+  }
+  for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
+  std::vector<int> members(static_cast<std::size_t>(n));
+  {
+    std::vector<Index> fill(start.begin(), start.end() - 1);
+    for (Index k = 0; k < n; ++k) members[fill[cell_of[k]]++] = static_cast<int>(k);
+  }
+  auto visit = [&](Index i, auto&& emit) {
+    const long c = cell_of[i];
+    const long cx = c % dims[0], cy = (c / dims[0]) % dims[1], cz = c / (dims[0] * dims[1]);
+    const Vec3 xi = P.x[i];
+    const double rbi = P.radius[i] + P.hl[i] + extra;
+    const int wi = P.world[i];
+    const kernels::Segment si = kernels::capsule_segment(xi, rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
+    for (long dz = -1; dz <= 1; ++dz) {
+      const long z = cz + dz; if (z < 0 || z >= dims[2]) continue;
+      for (long dy = -1; dy <= 1; ++dy) {
+        const long y = cy + dy; if (y < 0 || y >= dims[1]) continue;
+        for (long dx = -1; dx <= 1; ++dx) {
+          const long x = cx + dx; if (x < 0 || x >= dims[0]) continue;
+          const long cc = (z * dims[1] + y) * dims[0] + x;
+          for (Index m = start[cc]; m < start[cc + 1]; ++m) {
+            const int j = members[m];
+            if (j <= i || P.world[j] != wi) continue;
+            const double rc = rbi + P.radius[j] + P.hl[j];
+            if (norm2(P.x[j] - xi) >= rc * rc) continue;
+            if (P.hl[i] > 0 || P.hl[j] > 0) {
+              const kernels::Segment sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
+              const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
+              if (-g.overlap >= extra) continue;
+            }
+            emit(j);
+          }
+        }
+      }
+    }
+  };
+  std::vector<Index> count(static_cast<std::size_t>(n), 0);
+  backend::Index* cnt = count.data();
+  // count and fill are independent per row: parallel over rows on host data
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+#pragma omp parallel for schedule(dynamic, 256)
+#endif
+  for (Index i = 0; i < n; ++i) {
+    Index c = 0;
+    visit(i, [&](int) { ++c; });
+    cnt[i] = c;
+  }
+  for (Index i = 0; i < n; ++i) off[i + 1] = off[i] + count[i];
+  nbr.resize(static_cast<std::size_t>(off[n]));
+  int* out = nbr.data();
+  const Index* o = off.data();
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+#pragma omp parallel for schedule(dynamic, 256)
+#endif
+  for (Index i = 0; i < n; ++i) {
+    Index e = o[i];
+    visit(i, [&](int j) { out[e++] = j; });
+    std::sort(out + o[i], out + o[i + 1]);
+  }
+}
+}  // namespace
+
+void Simulation::rebuild_neighbours() {
+  particles.to_host();
+  std::vector<Index> off;
+  std::vector<int> nbr;
+  find_candidates(particles, skin_, off, nbr);
+  const Index n = particles.size();
+  const Index np = static_cast<Index>(nbr.size());
+
+  // carry the tangential history over by pair identity (both rows sorted by j)
+  std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
+  std::vector<int> vi(static_cast<std::size_t>(np));
+  if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); }
+  const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
+  for (Index i = 0; i < n; ++i) {
+    Index a = have_old ? pair_off_[i] : 0;
+    const Index ae = have_old ? pair_off_[i + 1] : 0;
+    for (Index e = off[i]; e < off[i + 1]; ++e) {
+      vi[e] = static_cast<int>(i);
+      const int j = nbr[e];
+      while (a < ae && pj_[a] < j) ++a;
+      if (a < ae && pj_[a] == j) shear[e] = shear_[a];
+    }
+  }
+  pairs_n_ = np;
+  pi_.assign(vi);
+  pj_.assign(nbr);
+  shear_.assign(shear);
+  pair_off_.assign(off);
+  pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
+  touching_.resize(np);
+  // reverse incidence: pairs in which each particle is second, in pair order
+  std::vector<Index> roff(static_cast<std::size_t>(n + 1), 0), rpair(static_cast<std::size_t>(np));
+  for (Index e = 0; e < np; ++e) roff[nbr[e] + 1]++;
+  for (Index i = 0; i < n; ++i) roff[i + 1] += roff[i];
+  {
+    std::vector<Index> fill(roff.begin(), roff.end() - 1);
+    for (Index e = 0; e < np; ++e) rpair[fill[nbr[e]]++] = e;
+  }
+  rev_off_.assign(roff);
+  rev_pair_.assign(rpair);
+  std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
+  for (Index k = 0; k < n; ++k) {
+    const Vec3 a = particles.hl[k] * rotate(particles.q[k], Vec3{0, 0, 1});
+    tips[2 * k] = particles.x[k] - a;
+    tips[2 * k + 1] = particles.x[k] + a;
+  }
+  x_ref_.assign(tips);
+  ++rebuilds_;
+}
+
+void Simulation::build_bond_incidence() {
+  const Index n = particles.size(), nb = bonds.size();
+  std::vector<Index> off(static_cast<std::size_t>(n + 1), 0), idx(static_cast<std::size_t>(2 * nb));
+  for (Index k = 0; k < nb; ++k) { off[bonds.i[k] + 1]++; off[bonds.j[k] + 1]++; }
+  for (Index i = 0; i < n; ++i) off[i + 1] += off[i];
+  std::vector<Index> fill(off.begin(), off.end() - 1);
+  for (Index k = 0; k < nb; ++k) { idx[fill[bonds.i[k]]++] = k; idx[fill[bonds.j[k]]++] = k; }
+  bond_off_.assign(off);
+  bond_idx_.assign(idx);
+}
+
+BondIndex Simulation::add_bond(int a, int b) {
+  const ParticleStore& P = particles;
+  const Vec3 ax = rotate(P.q[a], Vec3{0, 0, 1}), bx = rotate(P.q[b], Vec3{0, 0, 1});
+  const kernels::Segment sa = kernels::capsule_segment(P.x[a], ax, P.hl[a]);
+  const kernels::Segment sb = kernels::capsule_segment(P.x[b], bx, P.hl[b]);
+  const kernels::SegmentParams sp = kernels::closest_segment_params(sa.P, sa.d, sb.P, sb.d);
+  const Vec3 pa = sa.P + sp.s * sa.d, pb = sb.P + sp.t * sb.d;
+  const int ta = P.type[a], tb = P.type[b];
+  const BondPairParams& bp = tables.bond[tables.idx(P.world[a], ta, tb)];
+  kernels::BondParams kp;
+  kp.Sn = bp.normal_stiffness; kp.St = bp.shear_stiffness;
+  kp.sigma_max = bp.normal_strength; kp.tau_max = bp.shear_strength;
+  kp.RB = bp.disk_scale * std::min(P.radius[a], P.radius[b]);
+  const int T = tables.ntypes();
+  const int btype = std::min(ta, tb) * T + std::max(ta, tb);
+  Vec3 n0 = pb - pa;
+  n0 = norm(n0) > 0 ? unit(n0) : Vec3{0, 0, 1};
+  return bonds.add(a, b, btype, rotate_inv(P.q[a], pa - P.x[a]), rotate_inv(P.q[b], pb - P.x[b]), kp, n0);
+}
+
+Index Simulation::create_bonds_by_contact(double factor) {
+  const ParticleStore& P = particles;
+  double rmax = 0;
+  for (Index k = 0; k < P.size(); ++k) rmax = std::max(rmax, P.radius[k]);
+  std::vector<Index> off;
+  std::vector<int> nbr;
+  find_candidates(P, std::max(0.0, (factor - 1.0)) * 2.0 * rmax * 1.01 + 1e-12, off, nbr);
+  Index created = 0;
+  for (Index i = 0; i < P.size(); ++i) {
+    for (Index e = off[i]; e < off[i + 1]; ++e) {
+      const int j = nbr[e];
+      if (!tables.bond[tables.idx(P.world[i], P.type[i], P.type[j])].defined) continue;
+      const Vec3 ai = rotate(P.q[i], Vec3{0, 0, 1}), aj = rotate(P.q[j], Vec3{0, 0, 1});
+      const kernels::Segment si = kernels::capsule_segment(P.x[i], ai, P.hl[i]);
+      const kernels::Segment sj = kernels::capsule_segment(P.x[j], aj, P.hl[j]);
+      const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
+      const double rsum = P.radius[i] + P.radius[j];
+      if (-g.overlap <= (factor - 1.0) * rsum) { add_bond(static_cast<int>(i), j); ++created; }
+    }
+  }
+  return created;
+}
+
+void Simulation::upload_geometry() {
+  const int G = static_cast<int>(geometries.size());
+  for (int g = 0; g < G; ++g) {
+    const Geometry& s = geometries[g];
+    kernels::GeomDesc d;
+    d.kind = s.kind;
+    d.type = s.type;
+    d.point = s.origin + s.displacement(time_);
+    d.dir = unit(s.dir);
+    d.radius = s.radius;
+    d.half_length = 0.5 * s.length;
+    d.velocity = s.velocity_at(time_);
+    geo_desc_[g] = d;
+  }
+  geo_desc_.to_device();
+}
+
+kernels::PairView Simulation::pair_view() {
+  kernels::PairView c;
+  c.n = pairs_n_;
+  c.i = pi_.span(); c.j = pj_.span(); c.shear = shear_.span();
+  c.F = pF_.span(); c.Ti = pTi_.span(); c.Tj = pTj_.span(); c.touching = touching_.span();
+  c.i.n = c.j.n = c.shear.n = c.F.n = c.Ti.n = c.Tj.n = c.touching.n = pairs_n_;
+  return c;
+}
+
+kernels::IncidenceView Simulation::incidence_view() {
+  kernels::IncidenceView v;
+  v.pair_off = pair_off_.span(); v.rev_off = rev_off_.span(); v.rev_pair = rev_pair_.span();
+  v.bond_off = bond_off_.span(); v.bond_idx = bond_idx_.span();
+  return v;
+}
+
+namespace {
+kernels::Scheme scheme_of(Integrator i) { return i == Integrator::Euler ? kernels::Scheme::Euler : kernels::Scheme::Verlet; }
+}
+
+void Simulation::initialize() {
+  const TimeStepInfo info = time_step_info();
+  if (settings.dt > 0) {
+    if (info.stable_bound() < 1e299 && settings.dt > info.stable_bound()) {
+      std::ostringstream os;
+      os << "time step " << settings.dt << " s is above the stable bound " << info.stable_bound()
+         << " s (Rayleigh time " << info.rayleigh_min << " s";
+      if (info.bond_min < 1e299) os << ", bond 2 sqrt(m*/k) " << info.bond_min << " s";
+      os << "); use at most " << info.stable_bound() << " s, or leave dt = 0 for "
+         << settings.dt_fraction << " of it";
+      throw std::invalid_argument(os.str());
+    }
+    dt_ = settings.dt;
+  } else {
+    dt_ = info.recommended(settings.dt_fraction);
+    if (!(dt_ > 0 && dt_ < 1e299)) throw std::invalid_argument("cannot derive a time step: no particles");
+  }
+  double dmin = 1e300;
+  for (Index k = 0; k < particles.size(); ++k) dmin = std::min(dmin, 2.0 * particles.radius[k]);
+  skin_ = settings.skin > 0 ? settings.skin : 0.1 * (dmin < 1e299 ? dmin : 1.0);
+
+  const int T = tables.ntypes();
+  std::vector<ContactParams> ct(static_cast<std::size_t>(tables.worlds) * T * T);
+  for (int w = 0; w < tables.worlds; ++w)
+    for (int a = 0; a < T; ++a)
+      for (int b = 0; b < T; ++b) ct[tables.idx(w, a, b)] = tables.contact_params(w, a, b);
+  contact_table_.assign(ct);
+
+  const Index n = particles.size();
+  const int G = static_cast<int>(geometries.size());
+  geo_desc_.resize(G);
+  geo_shear_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * G * 2)));
+  geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * G)));
+  fgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
+  tgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
+  geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
+  particles.to_device();
+  bonds.to_device();
+  build_bond_incidence();
+  pairs_n_ = 0;
+  rebuild_neighbours();
+  initialized_ = true;
+  // forces at t = 0 for the first half kick
+  upload_geometry();
+  kernels::ParticleView p = particles.view();
+  kernels::TableView tab{T, contact_table_.span()};
+  kernels::GeomView gv{G, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
+  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
+  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, 0.0, fgeo_.span(), tgeo_.span());
+  kernels::gather(p, pair_view(), bonds.view(), incidence_view(), fgeo_.span(), tgeo_.span(), settings.gravity);
+}
+
+void Simulation::step() {
+  if (!initialized_) initialize();
+  kernels::ParticleView p = particles.view();
+  const kernels::Scheme scheme = scheme_of(settings.integrator);
+  const double maxd2 = kernels::integrate_first(p, x_ref_.span(), dt_, scheme);
+  if (maxd2 > 0.25 * skin_ * skin_) rebuild_neighbours();
+  time_ += dt_;
+  ++steps_;
+  upload_geometry();
+  const int T = tables.ntypes();
+  const int G = static_cast<int>(geometries.size());
+  kernels::TableView tab{T, contact_table_.span()};
+  kernels::GeomView gv{G, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
+  const kernels::PairView c = pair_view();
+  const kernels::BondView b = bonds.view();
+  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
+  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, dt_, fgeo_.span(), tgeo_.span());
+  kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
+  kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo);
+  kernels::gather(p, c, b, incidence_view(), fgeo_.span(), tgeo_.span(), settings.gravity);
+  const Index bad = kernels::integrate_second(p, dt_, scheme, settings.max_speed);
+  if (bad > 0) {
+    particles.to_host();
+    const Index k = bad - 1;
+    const Vec3 v = particles.v[k];
+    std::ostringstream os;
+    os << "numerical failure at step " << steps_ << " (t = " << time_ << " s): particle " << particles.id[k]
+       << " has velocity (" << v.x << ", " << v.y << ", " << v.z << ") m/s, beyond the limit of "
+       << settings.max_speed << " m/s or not finite. The time step " << dt_
+       << " s is probably too large for the contact or bond stiffness: try a smaller simulation.dt_fraction "
+          "or simulation.dt, and check for initial overlaps.";
+    throw NumericalError(os.str());
+  }
+  if (G > 0) {
+    auto gf = geo_pf_.span();
+    for (int g = 0; g < G; ++g) {
+      Vec3 s;
+      for (int d = 0; d < 3; ++d)
+        s[d] = backend::deterministic_sum<double>("culm::geometry_force", p.n, [&](Index i) { return gf(i * G + g)[d]; });
+      geo_force_[g] = s;
+    }
+  }
+}
+
+Index Simulation::touching_pairs() {
+  touching_.to_host();
+  Index c = 0;
+  for (Index e = 0; e < pairs_n_; ++e) c += touching_[e];
+  return c;
+}
+
+double Simulation::kinetic_energy() {
+  kernels::ParticleView p = particles.view();
+  return backend::deterministic_sum<double>("culm::kinetic_energy", p.n, [&](Index k) {
+    return 0.5 * p.mass(k) * norm2(p.v(k)) + 0.5 * dot(p.w(k), p.L(k));
+  });
+}
+
+std::size_t Simulation::bytes() const {
+  return particles.bytes() + bonds.bytes() + pi_.bytes() + pj_.bytes() + shear_.bytes() + pF_.bytes() +
+         pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + rev_off_.bytes() +
+         rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_shear_.bytes() +
+         geo_pf_.bytes() + fgeo_.bytes() + tgeo_.bytes();
+}
+
+std::vector<std::pair<int, int>> Simulation::candidate_list() {
+  pi_.to_host(); pj_.to_host();
+  std::vector<std::pair<int, int>> out;
+  for (Index e = 0; e < pairs_n_; ++e) out.emplace_back(pi_[e], pj_[e]);
+  return out;
+}
+
+}  // namespace culm

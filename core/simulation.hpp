@@ -1,0 +1,158 @@
+#pragma once
+/// \file simulation.hpp
+/// The simulation: stores, material and pair tables, geometries with prescribed motion,
+/// neighbour lists with contact history, and the step loop of DESIGN.md.
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "core/particles.hpp"
+#include "kernels/step.hpp"
+
+namespace culm {
+
+/// A run that went numerically wrong (exit code 3).
+struct NumericalError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct Material {
+  std::string name;
+  double youngs_modulus = 0, poisson = 0, density = 0;
+  double shear_modulus() const { return youngs_modulus / (2.0 * (1.0 + poisson)); }
+};
+
+/// Contact coefficients of a material pair.
+struct PairCoefficients {
+  double restitution = 0.5, static_friction = 0.5, rolling_friction = 0.0;
+  bool defined = false;
+};
+
+/// Bond parameters of a material pair (SPEC 3).
+struct BondPairParams {
+  double normal_stiffness = 0, shear_stiffness = 0, normal_strength = 0, shear_strength = 0;
+  double disk_scale = 1.0;
+  bool defined = false;
+};
+
+/// Materials, contact pairs and bond pairs, per world: tables[world][a][b].
+struct Tables {
+  std::vector<Material> materials;   ///< shared by all worlds (type index = material index)
+  int worlds = 1;
+  std::vector<PairCoefficients> contact;  ///< worlds * T * T
+  std::vector<BondPairParams> bond;       ///< worlds * T * T
+  int ntypes() const { return static_cast<int>(materials.size()); }
+  void resize(int nworlds);
+  std::size_t idx(int world, int a, int b) const {
+    return (static_cast<std::size_t>(world) * materials.size() + a) * materials.size() + b;
+  }
+  void set_contact(int world, int a, int b, const PairCoefficients& c) { contact[idx(world, a, b)] = c; contact[idx(world, b, a)] = c; }
+  void set_bond(int world, int a, int b, const BondPairParams& p) { bond[idx(world, a, b)] = p; bond[idx(world, b, a)] = p; }
+  int find(const std::string& name) const;
+  /// Derived Hertz-Mindlin parameters of a pair (SPEC 2).
+  kernels::ContactParams contact_params(int world, int a, int b) const;
+};
+
+/// A plane or a finite cylinder (roller) moving with constant velocity between two times.
+struct Geometry {
+  enum Kind { Plane = 0, Roller = 1 } kind = Plane;
+  std::string name;
+  int type = 0;                 ///< material index
+  Vec3 origin;                  ///< plane point / roller centre at t = 0
+  Vec3 dir{0, 0, 1};            ///< plane normal (towards the particles) / roller axis
+  double radius = 0, length = 0;
+  Vec3 velocity;                ///< while moving
+  double move_start = 0, move_end = 1e300;
+  /// Displacement since t = 0 at time t.
+  Vec3 displacement(double t) const;
+  Vec3 velocity_at(double t) const;
+};
+
+enum class Integrator { Verlet, Euler };
+
+struct Settings {
+  double dt = 0;              ///< 0: dt_fraction of the smallest Rayleigh time
+  double dt_fraction = 0.2;
+  Vec3 gravity{0, 0, -9.81};
+  double skin = 0;            ///< 0: 0.1 x smallest particle diameter
+  Integrator integrator = Integrator::Verlet;
+  double max_speed = 500.0;   ///< a particle faster than this stops the run (exit 3)
+  bool bond_moment_feedback = true;
+  double bond_damping = 0.0;
+};
+
+/// Time-step bounds that follow from materials and bonds (SPEC 4).
+struct TimeStepInfo {
+  double rayleigh_min = 0;     ///< smallest Rayleigh time over the materials in use
+  double bond_min = 1e300;     ///< smallest 2 sqrt(m*/k_n) over the bonds
+  double stable_bound() const { return rayleigh_min < bond_min ? rayleigh_min : bond_min; }
+  double recommended(double fraction) const;
+};
+
+class Simulation {
+ public:
+  ParticleStore particles;
+  BondStore bonds;
+  Tables tables;
+  std::vector<Geometry> geometries;
+  Settings settings;
+
+  /// Computes dt (or checks a given one against the bound: std::invalid_argument),
+  /// copies to the execution space and builds the neighbour list. Call once before step().
+  void initialize();
+  /// Advance one time step.
+  void step();
+  /// Rayleigh and bond time-step bounds of the current content.
+  TimeStepInfo time_step_info() const;
+
+  /// Bonds between pairs whose surface gap is within (factor - 1)(r_i + r_j), for every
+  /// pair of types with bond parameters (SPEC 3.5). Returns the number created.
+  Index create_bonds_by_contact(double factor);
+  /// One explicit bond between particles a and b (anchors at the closest axis points).
+  BondIndex add_bond(int a, int b);
+
+  double time() const { return time_; }
+  std::int64_t step_count() const { return steps_; }
+  double dt() const { return dt_; }
+  /// Force the particles exerted on geometry g during the last step (world frame).
+  Vec3 geometry_force(int g) const { return geo_force_[g]; }
+  Index rebuilds() const { return rebuilds_; }
+  Index candidate_pairs() const { return pairs_n_; }
+  /// Pairs in contact at the last step.
+  Index touching_pairs();
+  /// Kinetic energy (translational + rotational), deterministic sum.
+  double kinetic_energy();
+  /// Bytes held by stores, lists, history and buffers.
+  std::size_t bytes() const;
+  /// Rebuild the candidate list now (tests); keeps history by pair.
+  void rebuild_neighbours();
+  /// Candidate pairs as (i, j), i < j (host copy, for tests).
+  std::vector<std::pair<int, int>> candidate_list();
+  /// Verlet skin in use (m).
+  double skin() const { return skin_; }
+
+ private:
+  void upload_geometry();
+  void build_bond_incidence();
+  kernels::PairView pair_view();
+  kernels::IncidenceView incidence_view();
+
+  double dt_ = 0, time_ = 0, skin_ = 0;
+  std::int64_t steps_ = 0;
+  bool initialized_ = false;
+  Index rebuilds_ = 0;
+  // neighbour list (half, CSR by first particle) and per-pair history/buffers
+  Index pairs_n_ = 0;
+  Array<int> pi_, pj_;
+  Array<Vec3> shear_, pF_, pTi_, pTj_;
+  Array<unsigned char> touching_;
+  Array<Index> pair_off_, rev_off_, rev_pair_, bond_off_, bond_idx_;
+  Array<Vec3> x_ref_;
+  // geometry
+  Array<kernels::GeomDesc> geo_desc_;
+  Array<Vec3> geo_shear_, geo_pf_, fgeo_, tgeo_;
+  std::vector<Vec3> geo_force_;
+  Array<kernels::ContactParams> contact_table_;
+};
+
+}  // namespace culm

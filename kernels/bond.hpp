@@ -1,0 +1,114 @@
+#pragma once
+/// \file bond.hpp
+/// Bonding V2: the Potyondy-Cundall parallel bond with the corrected equations of
+/// SPEC 3.2, the frame rotation of the stored loads (3.3), body-fixed axis anchors for
+/// capsules (3.4) and failure by the stress criteria (Eqs. 8, 9). Stateless law; the
+/// bond's state is passed in by reference.
+#include "backends/math.hpp"
+
+namespace culm::kernels {
+using math::Vec3;
+using math::Quat;
+
+/// Bond stiffnesses, strengths and disk geometry (per bond, from its type pair).
+struct BondParams {
+  double Sn = 0, St = 0;          ///< stiffness per unit area (N/m^3)
+  double sigma_max = 0, tau_max = 0;  ///< strengths (Pa)
+  double RB = 0;                  ///< disk radius BDS * min(r_i, r_j)
+  CULM_INLINE double A() const { return math::pi * RB * RB; }
+  CULM_INLINE double J() const { return 0.5 * math::pi * RB * RB * RB * RB; }
+  CULM_INLINE double I() const { return 0.25 * math::pi * RB * RB * RB * RB; }
+};
+
+/// Incrementally updated loads of one bond. fn and mn are the components along the
+/// current normal n (i -> j) of the force and moment on i (fn > 0 is tension); ft, mt lie
+/// in the bond plane.
+struct BondState {
+  double fn = 0, mn = 0;
+  Vec3 ft, mt;
+  Vec3 n_prev;
+};
+
+enum BondStatus : unsigned char { kBondIntact = 0, kBondBrokenTension = 1, kBondBrokenShear = 2 };
+
+/// Bond point and normal from the body-fixed anchors.
+struct BondGeom { Vec3 n, c; double length; };
+CULM_INLINE BondGeom bond_geometry(Vec3 xi, Quat qi, Vec3 ai, double ri, Vec3 xj, Quat qj, Vec3 aj, double rj) {
+  using namespace math;
+  const Vec3 pi_ = xi + rotate(qi, ai), pj = xj + rotate(qj, aj);
+  const Vec3 D = pj - pi_;
+  const double l = norm(D);
+  BondGeom g;
+  g.length = l;
+  g.n = D / l;
+  g.c = pi_ + (l * ri / (ri + rj)) * g.n;
+  return g;
+}
+
+struct BondLoads {
+  Vec3 force_i;    ///< force on i (j gets the opposite)
+  Vec3 torque_i;   ///< total torque on i about its centre
+  Vec3 torque_j;   ///< total torque on j about its centre
+};
+
+struct BondV2Law {
+  /// Advance one intact bond by dt. Returns the new status (kBondIntact if it holds).
+  /// On failure the loads are zero and the state is left as it was at failure.
+  CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
+                                          Vec3 xi, Vec3 vi, Vec3 wi, Vec3 xj, Vec3 vj, Vec3 wj,
+                                          double dt, bool moment_feedback, double damping_ratio,
+                                          double mstar, double istar, BondLoads& out,
+                                          double& sigma, double& tau) {
+    using namespace math;
+    const Vec3 n = g.n;
+    // Rotate the shear force and bending moment into the new bond plane, keeping their
+    // magnitudes (the normal components follow n because they are stored as scalars).
+    auto rotate_in_plane = [&](Vec3 v) {
+      const double m = norm(v);
+      Vec3 w = v - dot(v, n) * n;
+      const double mw = norm(w);
+      return (mw > 0) ? (m / mw) * w : Vec3{0, 0, 0};
+    };
+    s.ft = rotate_in_plane(s.ft);
+    s.mt = rotate_in_plane(s.mt);
+
+    const Vec3 v = (vi + cross(wi, g.c - xi)) - (vj + cross(wj, g.c - xj));
+    const double vn = dot(v, n);
+    const Vec3 vt = v - vn * n;
+    const Vec3 w = wi - wj;
+    const double wn = dot(w, n);
+    const Vec3 wt = w - wn * n;
+
+    const double A = p.A(), I = p.I(), J = p.J();
+    s.fn += -p.Sn * A * vn * dt;
+    s.ft += (-p.St * A * dt) * vt;
+    s.mn += -p.St * J * wn * dt;
+    s.mt += (-p.Sn * I * dt) * wt;
+    s.n_prev = n;
+
+    sigma = s.fn / A + norm(s.mt) * p.RB / I;
+    tau = norm(s.ft) / A + fabs(s.mn) * p.RB / J;
+    if (sigma > p.sigma_max) return kBondBrokenTension;
+    if (tau > p.tau_max) return kBondBrokenShear;
+
+    Vec3 F = s.fn * n + s.ft;
+    Vec3 M = s.mn * n + s.mt;
+    if (damping_ratio > 0) {
+      // critical-damping-ratio dashpot per channel (optional; EDEM documents none)
+      F += (-2.0 * damping_ratio * sqrt(mstar * p.Sn * A) * vn) * n;
+      F += (-2.0 * damping_ratio * sqrt(mstar * p.St * A)) * vt;
+      M += (-2.0 * damping_ratio * sqrt(istar * p.St * J) * wn) * n;
+      M += (-2.0 * damping_ratio * sqrt(istar * p.Sn * I)) * wt;
+    }
+    out.force_i = F;
+    out.torque_i = cross(g.c - xi, F);
+    out.torque_j = cross(g.c - xj, -F);
+    if (moment_feedback) {
+      out.torque_i += M;
+      out.torque_j -= M;
+    }
+    return kBondIntact;
+  }
+};
+
+}  // namespace culm::kernels

@@ -1,0 +1,117 @@
+#pragma once
+/// \file capsule.hpp
+/// Sphero-cylinder (capsule) geometry: closest points of two axis segments (SPEC 5.1,
+/// after Ericson, Real-Time Collision Detection 5.1.9, with a parallel-axis rule), and the
+/// contact of a capsule with a capsule, a plane or a finite cylinder (SPEC 5.2).
+/// A sphere is a capsule whose straight part has zero length.
+#include "backends/math.hpp"
+
+namespace culm::kernels {
+using math::Vec3;
+
+/// Segment parameters s, t in [0, 1] of the closest points P1 + s d1 and P2 + t d2.
+struct SegmentParams { double s, t; };
+
+/// Relative threshold on sin^2 of the angle below which two axes count as parallel.
+constexpr double kParallelEps = 1e-6;
+
+CULM_INLINE SegmentParams closest_segment_params(Vec3 P1, Vec3 d1, Vec3 P2, Vec3 d2) {
+  using namespace math;
+  const Vec3 r = P1 - P2;
+  const double a = dot(d1, d1), e = dot(d2, d2), f = dot(d2, r);
+  constexpr double tiny = 1e-300;
+  if (a <= tiny && e <= tiny) return {0.0, 0.0};
+  if (a <= tiny) return {0.0, clamp(f / e, 0.0, 1.0)};
+  const double c = dot(d1, r);
+  if (e <= tiny) return {clamp(-c / a, 0.0, 1.0), 0.0};
+  const double b = dot(d1, d2);
+  const double den = a * e - b * b;
+  double s, t;
+  if (den > kParallelEps * a * e) {
+    s = clamp((b * f - c * e) / den, 0.0, 1.0);
+    t = (b * s + f) / e;
+    if (t < 0.0) { t = 0.0; s = clamp(-c / a, 0.0, 1.0); }
+    else if (t > 1.0) { t = 1.0; s = clamp((b - c) / a, 0.0, 1.0); }
+  } else {
+    // Parallel axes: the midpoint of the overlap of the projections, or the nearest ends.
+    const double s0 = -c / a, s1 = (b - c) / a;
+    const double lo = max(0.0, min(s0, s1)), hi = min(1.0, max(s0, s1));
+    s = (lo <= hi) ? 0.5 * (lo + hi) : (hi < 0.0 ? 0.0 : 1.0);
+    t = clamp((b * s + f) / e, 0.0, 1.0);
+    s = clamp((b * t - c) / a, 0.0, 1.0);
+  }
+  return {s, t};
+}
+
+/// Contact of two round-ended bodies described by axis segments and radii.
+struct ContactGeom {
+  bool touching = false;
+  Vec3 normal;   ///< unit, from body 1 to body 2
+  double overlap = 0;  ///< r1 + r2 - distance of the axis points (> 0 when touching)
+  Vec3 point;    ///< contact point, midway through the overlap
+  double distance = 0;
+};
+
+/// Closest points, normal and overlap of capsules (P1, d1, r1) and (P2, d2, r2).
+/// `hint` is the direction used when the axes intersect (distance 0).
+CULM_INLINE ContactGeom segment_contact(Vec3 P1, Vec3 d1, double r1, Vec3 P2, Vec3 d2, double r2) {
+  using namespace math;
+  const SegmentParams p = closest_segment_params(P1, d1, P2, d2);
+  const Vec3 C1 = P1 + p.s * d1, C2 = P2 + p.t * d2;
+  const Vec3 D = C2 - C1;
+  const double dist = norm(D);
+  ContactGeom g;
+  g.distance = dist;
+  g.overlap = r1 + r2 - dist;
+  if (dist > 1e-14 * (r1 + r2)) {
+    g.normal = D / dist;
+  } else {
+    // Axes intersect: perpendicular to both axes, or to the one there is.
+    Vec3 c = cross(d1, d2);
+    if (norm2(c) > 1e-30 * (norm2(d1) * norm2(d2) + 1e-300)) g.normal = unit(c);
+    else if (norm2(d1) > 0) g.normal = any_perpendicular(d1);
+    else if (norm2(d2) > 0) g.normal = any_perpendicular(d2);
+    else g.normal = Vec3{0, 0, 1};
+  }
+  g.touching = g.overlap > 0.0;
+  g.point = C1 + (r1 - 0.5 * g.overlap) * g.normal;
+  return g;
+}
+
+/// Axis segment of a capsule centred at x with unit axis `axis` and half straight length hl.
+struct Segment { Vec3 P, d; };
+CULM_INLINE Segment capsule_segment(Vec3 x, Vec3 axis, double hl) {
+  return Segment{x - hl * axis, (2.0 * hl) * axis};
+}
+
+/// Up to two contacts of a capsule with a plane (unit normal np pointing to the side the
+/// particle is on, through p0). A capsule lying flat gets one contact at each end so it
+/// cannot rock on a single point.
+struct PlaneContacts {
+  int count = 0;
+  double overlap[2] = {0, 0};
+  Vec3 point[2];
+};
+CULM_INLINE PlaneContacts plane_contacts(Vec3 x, Vec3 axis, double hl, double r, Vec3 p0, Vec3 np) {
+  using namespace math;
+  PlaneContacts pc;
+  const Vec3 A = x - hl * axis, B = x + hl * axis;
+  const double sa = dot(np, A - p0) - r, sb = dot(np, B - p0) - r;
+  const double h = 2.0 * hl;
+  if (h > 0 && fabs(sa - sb) < kParallelEps * h) {
+    if (sa < 0) { pc.overlap[0] = -sa; pc.point[0] = A - (r - 0.5 * pc.overlap[0]) * np; pc.count = 1; }
+    if (sb < 0) { pc.overlap[pc.count] = -sb; pc.point[pc.count] = B - (r - 0.5 * (-sb)) * np; pc.count += 1; }
+    return pc;
+  }
+  const bool a_low = sa <= sb;
+  const double s = a_low ? sa : sb;
+  if (s < 0) {
+    const Vec3 E = a_low ? A : B;
+    pc.overlap[0] = -s;
+    pc.point[0] = E - (r - 0.5 * pc.overlap[0]) * np;
+    pc.count = 1;
+  }
+  return pc;
+}
+
+}  // namespace culm::kernels

@@ -1,0 +1,71 @@
+#pragma once
+/// \file hertz_mindlin.hpp
+/// Hertz-Mindlin (no slip) with Tsuji restitution damping, tangential history with the
+/// Coulomb limit (LIGGGHTS conventions, SPEC 2), and EDEM's standard rolling friction
+/// (SPEC 2.1). Stateless: parameters in, forces out; the history lives with the caller.
+#include "backends/math.hpp"
+
+namespace culm::kernels {
+using math::Vec3;
+
+/// Per type-pair contact parameters, derived once from the materials.
+struct ContactParams {
+  double Estar = 0;   ///< 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j
+  double Gstar = 0;   ///< 1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j
+  double beta = 0;    ///< ln e / sqrt(ln^2 e + pi^2), <= 0
+  double mu_s = 0;    ///< static (Coulomb) friction
+  double mu_r = 0;    ///< rolling friction
+};
+
+/// beta of Tsuji et al. for restitution e in (0, 1].
+CULM_INLINE double restitution_beta(double e) {
+  using namespace math;
+  const double l = log(e);
+  return l / sqrt(l * l + pi * pi);
+}
+
+struct HertzMindlinLaw {
+  /// Hertz elastic normal force 4/3 E* sqrt(R*) delta^1.5.
+  CULM_INLINE static double normal_elastic(double Estar, double Rstar, double delta) {
+    using namespace math;
+    return (4.0 / 3.0) * Estar * sqrt(Rstar) * delta * sqrt(delta);
+  }
+
+  /// Force on body i at a contact with unit normal n (i -> j), overlap delta > 0,
+  /// contact-point relative velocity vrel = v_i - v_j, updating the shear history.
+  /// Returns the force on i; fn_hertz receives |elastic normal force| (for rolling friction).
+  CULM_INLINE static Vec3 force(const ContactParams& p, double Rstar, double mstar, double delta,
+                                Vec3 n, Vec3 vrel, double dt, Vec3& shear, double& fn_hertz) {
+    using namespace math;
+    const double sqrt_rd = sqrt(Rstar * delta);
+    const double Sn = 2.0 * p.Estar * sqrt_rd;
+    const double St = 8.0 * p.Gstar * sqrt_rd;
+    const double damp = -2.0 * 0.9128709291752769 * p.beta;  // 2 sqrt(5/6) |beta|
+    const double vn = dot(vrel, n);                           // > 0 approaching
+    const double fe = (2.0 / 3.0) * Sn * delta;                // = 4/3 E* sqrt(R*) delta^1.5
+    const double fn = fe + damp * sqrt(Sn * mstar) * vn;       // repulsive > 0
+    fn_hertz = fe;
+    const Vec3 vt = vrel - vn * n;
+    shear += dt * vt;
+    shear -= dot(shear, n) * n;
+    Vec3 ft = -St * shear;
+    const double ft2 = norm2(ft), lim = p.mu_s * fabs(fn);
+    if (ft2 > lim * lim) {
+      ft = (lim / sqrt(ft2)) * ft;
+      shear = (St > 0) ? (-1.0 / St) * ft : Vec3{0, 0, 0};
+    } else {
+      ft -= (damp * sqrt(St * mstar)) * vt;
+    }
+    return ft - fn * n;
+  }
+
+  /// EDEM standard rolling friction on one body: -mu_r Fn R_i omega_hat_i.
+  CULM_INLINE static Vec3 rolling_torque(double mu_r, double fn_hertz, double arm, Vec3 omega) {
+    using namespace math;
+    const double w = norm(omega);
+    if (w < 1e-12 || mu_r <= 0) return Vec3{0, 0, 0};
+    return (-mu_r * fn_hertz * arm / w) * omega;
+  }
+};
+
+}  // namespace culm::kernels

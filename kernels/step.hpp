@@ -1,0 +1,204 @@
+#pragma once
+/// \file step.hpp
+/// The iteration patterns of one time step (DESIGN.md, One time step), each written once
+/// over a view and parameterised by its law: integration over particles, contacts over
+/// candidate pairs, geometry contacts over particles, bonds over bonds, and the gather
+/// that sums every particle's loads in a fixed order (no atomics: results do not depend
+/// on the thread count).
+#include "backends/backend.hpp"
+#include "kernels/capsule.hpp"
+#include "kernels/integrator.hpp"
+#include "kernels/views.hpp"
+
+namespace culm::kernels {
+
+enum class Scheme { Verlet, Euler };
+
+CULM_INLINE Vec3 particle_axis(Quat q) { return math::rotate(q, Vec3{0, 0, 1}); }
+
+/// Step 1: first half kick and drift (Verlet) or drift (Euler). Returns the largest
+/// squared displacement of a capsule's axis end points since tip_ref (2 per particle, at
+/// the last neighbour build): every point of the axis moved at most that much.
+inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme) {
+  double maxd2 = 0;
+  backend::parallel_reduce("culm::integrate_first", p.n, CULM_LAMBDA(Index k, double& m) {
+    using namespace math;
+    if (p.frozen(k)) {
+      p.x(k) += dt * p.v(k);
+      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+    } else if (scheme == Scheme::Verlet) {
+      const double h = 0.5 * dt / p.mass(k);
+      p.v(k) += h * p.f(k);
+      p.L(k) += (0.5 * dt) * p.t(k);
+      p.x(k) += dt * p.v(k);
+      p.q(k) = richardson(p.q(k), p.L(k), p.inv_inertia(k), dt);
+      p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
+    } else {
+      p.x(k) += dt * p.v(k);
+      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+    }
+    const Vec3 a = p.hl(k) * particle_axis(p.q(k));
+    const double d2 = max(norm2(p.x(k) - a - tip_ref(2 * k)), norm2(p.x(k) + a - tip_ref(2 * k + 1)));
+    if (d2 > m) m = d2;
+  }, backend::Max<double>(maxd2));
+  return maxd2;
+}
+
+/// Step 7: second half kick (Verlet) or kick (Euler), new angular velocity. Returns
+/// 1 + the largest index of a particle whose state is not finite or whose speed exceeds
+/// vmax (0 when all are fine).
+inline Index integrate_second(const ParticleView& p, double dt, Scheme scheme, double vmax) {
+  Index bad = 0;
+  const double vmax2 = vmax * vmax;
+  backend::parallel_reduce("culm::integrate_second", p.n, CULM_LAMBDA(Index k, Index& b) {
+    using namespace math;
+    if (!p.frozen(k)) {
+      const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
+      p.v(k) += (h / p.mass(k)) * p.f(k);
+      p.L(k) += h * p.t(k);
+      p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
+    }
+    const double v2 = norm2(p.v(k));
+    const double s = v2 + norm2(p.x(k)) + norm2(p.w(k));
+    if (!(v2 <= vmax2) || !(s == s) || s > 1e300) { if (k + 1 > b) b = k + 1; }
+  }, backend::Max<Index>(bad));
+  return bad;
+}
+
+/// Step 3: capsule-capsule contacts over candidate pairs with the law's force.
+template <class Law>
+void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt) {
+  backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
+    using namespace math;
+    const int i = c.i(k), j = c.j(k);
+    const Segment si = capsule_segment(p.x(i), particle_axis(p.q(i)), p.hl(i));
+    const Segment sj = capsule_segment(p.x(j), particle_axis(p.q(j)), p.hl(j));
+    const double ri = p.radius(i), rj = p.radius(j);
+    const ContactGeom g = segment_contact(si.P, si.d, ri, sj.P, sj.d, rj);
+    if (!g.touching) {
+      c.shear(k) = Vec3{0, 0, 0};
+      c.touching(k) = 0;
+      c.F(k) = Vec3{0, 0, 0}; c.Ti(k) = Vec3{0, 0, 0}; c.Tj(k) = Vec3{0, 0, 0};
+      return;
+    }
+    c.touching(k) = 1;
+    const ContactParams& cp = tab.at(p.world(i), p.type(i), p.type(j));
+    const Vec3 ri_arm = g.point - p.x(i), rj_arm = g.point - p.x(j);
+    const Vec3 vrel = (p.v(i) + cross(p.w(i), ri_arm)) - (p.v(j) + cross(p.w(j), rj_arm));
+    const double Rstar = ri * rj / (ri + rj);
+    const double mstar = p.mass(i) * p.mass(j) / (p.mass(i) + p.mass(j));
+    double fnh = 0;
+    Vec3 sh = c.shear(k);
+    const Vec3 F = Law::force(cp, Rstar, mstar, g.overlap, g.normal, vrel, dt, sh, fnh);
+    c.shear(k) = sh;
+    c.F(k) = F;
+    c.Ti(k) = cross(ri_arm, F) + Law::rolling_torque(cp.mu_r, fnh, norm(ri_arm), p.w(i));
+    c.Tj(k) = cross(rj_arm, -F) + Law::rolling_torque(cp.mu_r, fnh, norm(rj_arm), p.w(j));
+  });
+}
+
+/// Step 4: each particle against every geometry (planes and rollers), loads straight
+/// into the particle's geometry accumulators and the per-geometry sensor buffer.
+template <class Law>
+void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const TableView& tab,
+                               double dt, Span<Vec3> fgeo, Span<Vec3> tgeo) {
+  backend::parallel_for("culm::geometry_contacts", p.n, CULM_LAMBDA(Index i) {
+    using namespace math;
+    Vec3 F{0, 0, 0}, T{0, 0, 0};
+    const Vec3 axis = particle_axis(p.q(i));
+    const double r = p.radius(i);
+    for (int g = 0; g < gv.n; ++g) {
+      const GeomDesc& G = gv.g(g);
+      const ContactParams& cp = tab.at(p.world(i), p.type(i), G.type);
+      Vec3 Fg{0, 0, 0};
+      Vec3 pts[2];
+      double ov[2] = {0, 0};
+      Vec3 nrm[2];
+      int count = 0;
+      if (G.kind == 0) {
+        const PlaneContacts pc = plane_contacts(p.x(i), axis, p.hl(i), r, G.point, G.dir);
+        count = pc.count;
+        for (int m = 0; m < count; ++m) { pts[m] = pc.point[m]; ov[m] = pc.overlap[m]; nrm[m] = -G.dir; }
+      } else {
+        const Segment s = capsule_segment(p.x(i), axis, p.hl(i));
+        const Vec3 Q = G.point - G.half_length * G.dir;
+        const ContactGeom cg = segment_contact(s.P, s.d, r, Q, (2.0 * G.half_length) * G.dir, G.radius);
+        if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
+      }
+      for (int m = 0; m < 2; ++m) {
+        const Index slot = (i * gv.n + g) * 2 + m;
+        if (m >= count) { gv.shear(slot) = Vec3{0, 0, 0}; continue; }
+        const Vec3 arm = pts[m] - p.x(i);
+        const Vec3 vrel = (p.v(i) + cross(p.w(i), arm)) - G.velocity;
+        double fnh = 0;
+        Vec3 sh = gv.shear(slot);
+        // Geometry is flat and immovable for the contact law: R* = r, m* = m (SPEC 5.2).
+        const Vec3 f = Law::force(cp, r, p.mass(i), ov[m], nrm[m], vrel, dt, sh, fnh);
+        gv.shear(slot) = sh;
+        Fg += f;
+        T += cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm(arm), p.w(i));
+      }
+      gv.force(i * gv.n + g) = -Fg;
+      F += Fg;
+    }
+    fgeo(i) = F;
+    tgeo(i) = T;
+  });
+}
+
+struct BondOptions {
+  bool moment_feedback = true;
+  double damping = 0;
+};
+
+/// Step 5: the incremental bond update and failure check over intact bonds.
+template <class Law>
+void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt) {
+  backend::parallel_for("culm::bonds", b.n, CULM_LAMBDA(Index k) {
+    if (b.status(k) != kBondIntact) return;
+    const int i = b.i(k), j = b.j(k);
+    const BondGeom g = bond_geometry(p.x(i), p.q(i), b.anchor_i(k), p.radius(i),
+                                     p.x(j), p.q(j), b.anchor_j(k), p.radius(j));
+    const double mstar = p.mass(i) * p.mass(j) / (p.mass(i) + p.mass(j));
+    const double Ii = 1.0 / p.inv_inertia(i).x, Ij = 1.0 / p.inv_inertia(j).x;
+    const double istar = Ii * Ij / (Ii + Ij);
+    BondLoads out;
+    double sigma = 0, tau = 0;
+    BondState s = b.state(k);
+    const unsigned char st = Law::update(b.params(k), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
+                                         p.w(j), dt, opt.moment_feedback, opt.damping, mstar, istar,
+                                         out, sigma, tau);
+    if (st != kBondIntact) {
+      b.status(k) = st;
+      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0}; b.Tj(k) = Vec3{0, 0, 0};
+      return;
+    }
+    b.state(k) = s;
+    b.F(k) = out.force_i; b.Ti(k) = out.torque_i; b.Tj(k) = out.torque_j;
+  });
+}
+
+/// Step 6: each particle sums gravity, its pairs (as first, then as second), its bonds and
+/// its geometry loads, always in the same order.
+inline void gather(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
+                   Span<Vec3> fgeo, Span<Vec3> tgeo, Vec3 gravity) {
+  backend::parallel_for("culm::gather", p.n, CULM_LAMBDA(Index k) {
+    Vec3 F = p.mass(k) * gravity;
+    Vec3 T{0, 0, 0};
+    for (Index e = inc.pair_off(k); e < inc.pair_off(k + 1); ++e) { F += c.F(e); T += c.Ti(e); }
+    for (Index e = inc.rev_off(k); e < inc.rev_off(k + 1); ++e) {
+      const Index m = inc.rev_pair(e);
+      F -= c.F(m); T += c.Tj(m);
+    }
+    for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
+      const Index m = inc.bond_idx(e);
+      if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
+      else { F -= b.F(m); T += b.Tj(m); }
+    }
+    F += fgeo(k); T += tgeo(k);
+    p.f(k) = F;
+    p.t(k) = T;
+  });
+}
+
+}  // namespace culm::kernels

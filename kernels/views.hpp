@@ -1,0 +1,81 @@
+#pragma once
+/// \file views.hpp
+/// Trivially copyable views of the solver's arrays: what the kernels capture. The core
+/// owns the arrays (backend::Array) and hands these out.
+#include "backends/math.hpp"
+#include "kernels/bond.hpp"
+#include "kernels/hertz_mindlin.hpp"
+
+namespace culm::kernels {
+using backend::Index;
+using backend::Span;
+using math::Quat;
+using math::Vec3;
+
+/// Structure-of-arrays particle fields. Capsule axis = body z; hl = half straight length.
+struct ParticleView {
+  Index n = 0;
+  Span<Vec3> x, v, L, w, f, t;
+  Span<Quat> q;
+  Span<double> mass, radius, hl;
+  Span<Vec3> inv_inertia;   ///< body principal inverse moments (1/It, 1/It, 1/Ia)
+  Span<int> type, world;
+  Span<unsigned char> frozen;  ///< 1: moves with its given v, w; ignores forces
+};
+
+/// Candidate pairs (half list, i < j) with their history and per-pair load buffers.
+struct PairView {
+  Index n = 0;
+  Span<int> i, j;
+  Span<Vec3> shear;       ///< tangential history (SPEC 2)
+  Span<Vec3> F, Ti, Tj;   ///< force on i, torque on i, torque on j
+  Span<unsigned char> touching;
+};
+
+/// Incidence lists (CSR) that let each particle gather its loads in a fixed order.
+struct IncidenceView {
+  Span<Index> pair_off;   ///< n+1: pairs of row i are [pair_off[i], pair_off[i+1]) (i is first)
+  Span<Index> rev_off;    ///< n+1: pairs where the particle is second
+  Span<Index> rev_pair;
+  Span<Index> bond_off;   ///< n+1
+  Span<Index> bond_idx;   ///< bonds of each particle
+};
+
+struct BondView {
+  Index n = 0;
+  Span<int> i, j, type;
+  Span<Vec3> anchor_i, anchor_j;
+  Span<BondParams> params;
+  Span<BondState> state;
+  Span<unsigned char> status;
+  Span<Vec3> F, Ti, Tj;
+};
+
+/// Prescribed-motion geometry as the kernels see it at the current step.
+struct GeomDesc {
+  int kind = 0;        ///< 0 plane, 1 roller (finite cylinder)
+  int type = 0;        ///< material index
+  Vec3 point;          ///< plane point or roller centre (current)
+  Vec3 dir;            ///< plane unit normal or roller unit axis
+  double radius = 0;   ///< roller radius
+  double half_length = 0;  ///< roller half length
+  Vec3 velocity;       ///< current velocity
+};
+
+struct GeomView {
+  int n = 0;
+  Span<GeomDesc> g;
+  Span<Vec3> shear;    ///< history per particle x geometry x 2 slots
+  Span<Vec3> force;    ///< force of particle i on geometry g: [i * n + g]
+};
+
+/// Contact parameters per (world, type_i, type_j), and the mass/inertia of geometry.
+struct TableView {
+  int ntypes = 0;
+  Span<ContactParams> contact;
+  CULM_INLINE const ContactParams& at(int world, int a, int b) const {
+    return contact((static_cast<Index>(world) * ntypes + a) * ntypes + b);
+  }
+};
+
+}  // namespace culm::kernels

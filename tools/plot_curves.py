@@ -1,0 +1,118 @@
+#!/usr/bin/python3
+"""Plot force-deflection curves of culm bend runs into one PNG.
+
+Usage:
+    plot_curves.py OUT.png INPUT [INPUT ...] [--label NAME ...] [--title TEXT]
+
+INPUT is a run directory (uses DIR/result.h5, else DIR/curve.csv), a result.h5 file
+(reads /curve/deflection in m and /curve/force in N) or a curve.csv file (columns
+deflection_mm,force_N). Give one --label per input, in order, to name the legend entries;
+otherwise each curve is named after its run directory (or file name). The maximum force
+of each curve is marked and its value written in the legend.
+
+Run with Debian's /usr/bin/python3, which has python3-h5py and python3-matplotlib.
+"""
+import argparse
+import csv
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def read_h5(path):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if "curve" not in f:
+            raise ValueError("%s has no /curve group (not a bend run?)" % path)
+        deflection_mm = [1e3 * x for x in f["curve/deflection"][()]]
+        force_n = list(f["curve/force"][()])
+    return deflection_mm, force_n
+
+
+def read_csv(path):
+    deflection_mm, force_n = [], []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = {"deflection_mm", "force_N"} - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError("%s lacks column(s) %s" % (path, ", ".join(sorted(missing))))
+        for row in reader:
+            deflection_mm.append(float(row["deflection_mm"]))
+            force_n.append(float(row["force_N"]))
+    return deflection_mm, force_n
+
+
+def resolve(path):
+    """The file to read for an input, and a default label."""
+    if os.path.isdir(path):
+        for name in ("result.h5", "curve.csv"):
+            candidate = os.path.join(path, name)
+            if os.path.isfile(candidate):
+                return candidate, os.path.basename(os.path.normpath(path))
+        raise ValueError("%s holds neither result.h5 nor curve.csv" % path)
+    if not os.path.isfile(path):
+        raise ValueError("no such file or directory: %s" % path)
+    base = os.path.basename(path)
+    if base in ("result.h5", "curve.csv"):
+        # Every run names its files alike: the run directory says which run it is.
+        parent = os.path.basename(os.path.dirname(os.path.abspath(path)))
+        return path, parent or base
+    return path, os.path.splitext(base)[0]
+
+
+def read_curve(path):
+    if path.endswith(".csv"):
+        return read_csv(path)
+    return read_h5(path)
+
+
+def main(argv):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", help="PNG to write")
+    ap.add_argument("inputs", nargs="+", help="run directories, result.h5 or curve.csv files")
+    ap.add_argument("--label", action="append", default=[],
+                    help="legend name for the next input (repeat, in input order)")
+    ap.add_argument("--title", default="Three-point bending: force vs deflection")
+    args = ap.parse_intermixed_args(argv[1:])
+    if args.label and len(args.label) != len(args.inputs):
+        ap.error("give one --label per input (%d labels, %d inputs)"
+                 % (len(args.label), len(args.inputs)))
+
+    fig, ax = plt.subplots(figsize=(7, 4.8), dpi=120)
+    for k, item in enumerate(args.inputs):
+        try:
+            path, default_label = resolve(item)
+            d, f = read_curve(path)
+        except (OSError, ValueError, KeyError) as e:
+            print("plot_curves: %s" % e, file=sys.stderr)
+            return 1
+        label = args.label[k] if args.label else default_label
+        if not f:
+            print("plot_curves: %s: empty curve" % path, file=sys.stderr)
+            return 1
+        imax = max(range(len(f)), key=lambda i: f[i])
+        line, = ax.plot(d, f, lw=1.6,
+                        label="%s (F$_{max}$ = %.4g N at %.3g mm)" % (label, f[imax], d[imax]))
+        ax.plot([d[imax]], [f[imax]], marker="o", ms=7, mfc="none", mew=1.8,
+                color=line.get_color())
+        ax.annotate("%.4g N" % f[imax], (d[imax], f[imax]), textcoords="offset points",
+                    xytext=(6, 6), color=line.get_color(), fontsize=9)
+
+    ax.set_xlabel("Deflection (mm)")
+    ax.set_ylabel("Force (N)")
+    ax.set_title(args.title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    fig.savefig(args.out)
+    print("plot_curves: wrote %s" % args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
