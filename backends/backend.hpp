@@ -15,10 +15,15 @@
 
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
 #include <Kokkos_Core.hpp>
-#define CULM_INLINE KOKKOS_INLINE_FUNCTION
+#define CULM_INLINE KOKKOS_FORCEINLINE_FUNCTION
 #define CULM_LAMBDA KOKKOS_LAMBDA
 #else
+// Kernels are small functions called from hot loops: always inline them.
+#if defined(__GNUC__)
+#define CULM_INLINE inline __attribute__((always_inline))
+#else
 #define CULM_INLINE inline
+#endif
 #define CULM_LAMBDA [=]
 #endif
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP || defined(_OPENMP)
@@ -78,6 +83,9 @@ inline void fence() {
 #endif
 }
 
+/// Loops shorter than this run on the calling thread (OpenMP backend).
+constexpr Index kParallelMin = 2048;
+
 /// parallel_for(label, n, f): f(i) for i in [0, n).
 template <class F>
 void parallel_for(const char* label, Index n, const F& f) {
@@ -85,7 +93,8 @@ void parallel_for(const char* label, Index n, const F& f) {
   Kokkos::parallel_for(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f);
 #elif CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
-#pragma omp parallel for schedule(static)
+  // Small loops (a single bending sample) cost more to fork than to run.
+#pragma omp parallel for schedule(static) if (n >= kParallelMin)
   for (Index i = 0; i < n; ++i) f(i);
 #else
   (void)label;
@@ -109,7 +118,7 @@ template <class Op, class T, class F>
 void native_reduce(Index n, const F& f, T& result) {
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel
+#pragma omp parallel if (n >= kParallelMin)
   {
     T local = Op::init();
 #pragma omp for schedule(static) nowait
@@ -181,7 +190,7 @@ T deterministic_sum(const char* label, Index n, const F& f) {
 #else
   (void)label;
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (nb >= 8)
 #endif
   for (Index b = 0; b < nb; ++b) {
 #endif

@@ -8,8 +8,15 @@
 namespace culm::math {
 
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+// Kokkos 3.x keeps its math functions in Kokkos::Experimental (Kokkos 4 in Kokkos::).
+#if KOKKOS_VERSION < 40000
+using Kokkos::Experimental::sqrt; using Kokkos::Experimental::fabs; using Kokkos::Experimental::log;
+using Kokkos::Experimental::pow; using Kokkos::Experimental::sin; using Kokkos::Experimental::cos;
+using Kokkos::Experimental::exp;
+#else
 using Kokkos::sqrt; using Kokkos::fabs; using Kokkos::log; using Kokkos::pow;
 using Kokkos::sin; using Kokkos::cos; using Kokkos::exp;
+#endif
 #else
 using std::sqrt; using std::fabs; using std::log; using std::pow;
 using std::sin; using std::cos; using std::exp;

@@ -1,8 +1,26 @@
 #include "calib/cli_commands.hpp"
 
-#include <stdexcept>
+#include <iostream>
+
+#include "calib/calibrate.hpp"
+#include "calib/doe.hpp"
 
 namespace culm::calib {
-int cmd_doe(Deck&, const std::string&, int, bool, bool) { throw std::runtime_error("culm doe: pending"); }
-int cmd_calibrate(Deck&, const std::string&, int, bool, bool) { throw std::runtime_error("culm calibrate: pending"); }
+
+int cmd_doe(Deck& deck, const std::string& out_dir, int workers, bool quiet, bool json) {
+  int rc = 0;
+  const Json j = run_doe(deck, out_dir, workers, quiet, rc);
+  std::cout.flush();
+  if (json) std::cout << j.line() << "\n";
+  return rc;
+}
+
+int cmd_calibrate(Deck& deck, const std::string& out_dir, int workers, bool quiet, bool json) {
+  int rc = 0;
+  const Json j = run_calibrate(deck, out_dir, workers, quiet, rc);
+  std::cout.flush();
+  if (json) std::cout << j.line() << "\n";
+  return rc;
+}
+
 }  // namespace culm::calib

@@ -133,7 +133,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   Simulation sim;
   BendSetup setup;
   build_bend(deck, sim, setup, opt.seed);
-  sim.initialize();
+  initialize_from_deck(deck, sim);
   const BendingRig& rig = setup.rig;
   const double dt = sim.dt();
   const std::int64_t settle_steps = static_cast<std::int64_t>(std::llround(rig.settle_time / dt));
@@ -202,9 +202,18 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   // where the broken bonds are: pair type and side of the sample axis
   sim.particles.to_host();
   {
-    double zc = 0;
-    for (Index k = 0; k < sim.particles.size(); ++k) zc += sim.particles.x[k].z;
-    zc /= std::max<Index>(1, sim.particles.size());
+    // the tension side is below the local axis of the bent sample: the mean height of the
+    // elements within 0.75 element lengths along x of the bond (its own ring, or the two
+    // rings of a tip-to-tip bond), not the mean of the whole sample, whose middle sags by
+    // up to the stroke
+    const double reach = 0.75 * setup.geometry.element_length;
+    auto local_axis_z = [&](double xb) {
+      double zsum = 0;
+      Index n = 0;
+      for (Index k = 0; k < sim.particles.size(); ++k)
+        if (std::fabs(sim.particles.x[k].x - xb) <= reach) { zsum += sim.particles.x[k].z; ++n; }
+      return n > 0 ? zsum / n : 0.0;
+    };
     const auto names = type_names(sim);
     const int T = sim.tables.ntypes();
     for (Index k = 0; k < sim.bonds.size(); ++k) {
@@ -212,7 +221,8 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
       const int bt = sim.bonds.type[k];
       res.broken_by_pair[names[bt / T] + "-" + names[bt % T]]++;
       const int i = sim.bonds.i[k], j = sim.bonds.j[k];
-      if (0.5 * (sim.particles.x[i].z + sim.particles.x[j].z) < zc) res.broken_tension_side++;
+      const Vec3 mid = 0.5 * (sim.particles.x[i] + sim.particles.x[j]);
+      if (mid.z < local_axis_z(mid.x)) res.broken_tension_side++;
     }
   }
   res.pieces = count_pieces(sim);

@@ -24,7 +24,7 @@ CheckReport check_deck(Deck& deck, long seed) {
     build_scene(deck, sim, ps);
     duration = ps.duration;
   }
-  sim.initialize();
+  initialize_from_deck(deck, sim);
   const TimeStepInfo ti = sim.time_step_info();
   std::ostringstream os;
   os.precision(6);
@@ -57,7 +57,7 @@ CheckReport check_deck(Deck& deck, long seed) {
   if (ti.bond_min < 1e299) os << "bond time step 2 sqrt(m*/k) (smallest): " << ti.bond_min << " s\n";
   os << "stable bound: " << ti.stable_bound() << " s\n";
   os << "time step used: " << sim.dt() << " s (" << sim.dt() / ti.rayleigh_min << " of the Rayleigh time)\n";
-  const double steps = std::ceil(duration / sim.dt());
+  const double steps = static_cast<double>(std::llround(duration / sim.dt()));
   os << "simulated time: " << duration << " s, steps: " << static_cast<long long>(steps) << "\n";
   // nominal single-core rate for this kind of work, measured in bench/ (README)
   const double rate = 5e6;

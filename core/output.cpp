@@ -218,6 +218,7 @@ struct ResultWriter::Impl {
   std::vector<std::string> series_names;
   bool has_curve = false;
   bool committed = false;
+  bool renamed = false;  // commit() got as far as renaming (then failed, unless committed)
 
   hid_t require_open(const char* what) const {
     if (committed) throw std::logic_error(std::string("culm output: ") + what + " after commit()");
@@ -232,6 +233,7 @@ struct ResultWriter::Impl {
     return make_group(f, name);
   }
 
+  void write_header(const RunInfo& info, const StaticData& data);
   std::string xdmf_text() const;
 };
 
@@ -271,7 +273,17 @@ ResultWriter::ResultWriter(const fs::path& dir, const RunInfo& info, const Stati
   remove_quietly(m.csv_final);
   remove_quietly(m.csv_part);
 
-  const hid_t f = m.file.get();
+  try {
+    m.write_header(info, data);
+  } catch (...) {
+    m.file.reset();  // the destructor does not run for a throwing constructor
+    remove_quietly(m.h5_part);
+    throw;
+  }
+}
+
+void ResultWriter::Impl::write_header(const RunInfo& info, const StaticData& data) {
+  const hid_t f = file.get();
   write_string_attribute(f, "culm_version", info.culm_version);
   write_string_attribute(f, "backend", info.backend);
   const std::int32_t threads = info.threads;
@@ -279,19 +291,19 @@ ResultWriter::ResultWriter(const fs::path& dir, const RunInfo& info, const Stati
   write_scalar_attribute(f, "seed", H5T_STD_U64LE, H5T_NATIVE_UINT64, &info.seed);
   write_string_attribute(f, "deck", info.deck);
 
-  const hsize_t n = m.n, b = m.b;
+  const hsize_t hn = n, hb = b;
   {
     Handle g = make_group(f, "particles");
-    write_int64s(g.get(), "id", {n}, data.id.data());
+    write_int64s(g.get(), "id", {hn}, data.id.data());
     write_int32s(g.get(), "type", data.type);
     write_int32s(g.get(), "world", data.world);
-    write_doubles(g.get(), "radius", {n}, data.radius.data());
-    write_doubles(g.get(), "length", {n}, data.length.data());
+    write_doubles(g.get(), "radius", {hn}, data.radius.data());
+    write_doubles(g.get(), "length", {hn}, data.length.data());
     write_string_array_attribute(g.get(), "type_names", data.type_names);
   }
   {
     Handle g = make_group(f, "bonds");
-    write_int64s(g.get(), "pairs", {b, 2}, data.bond_pairs.data());
+    write_int64s(g.get(), "pairs", {hb, 2}, data.bond_pairs.data());
     write_int32s(g.get(), "type", data.bond_type);
   }
   make_group(f, "frames");
@@ -299,10 +311,16 @@ ResultWriter::ResultWriter(const fs::path& dir, const RunInfo& info, const Stati
 
 ResultWriter::~ResultWriter() {
   if (!impl_ || impl_->committed) return;
-  impl_->file.reset();
-  remove_quietly(impl_->h5_part);
-  remove_quietly(impl_->xdmf_part);
-  remove_quietly(impl_->csv_part);
+  Impl& m = *impl_;
+  m.file.reset();
+  remove_quietly(m.h5_part);
+  remove_quietly(m.xdmf_part);
+  remove_quietly(m.csv_part);
+  if (m.renamed) {  // a commit() that failed half way must not leave a complete-looking run
+    remove_quietly(m.h5_final);
+    remove_quietly(m.xdmf_final);
+    remove_quietly(m.csv_final);
+  }
 }
 
 ResultWriter::ResultWriter(ResultWriter&&) noexcept = default;
@@ -439,6 +457,7 @@ void ResultWriter::commit() {
     if (!x) fail("cannot write " + m.xdmf_part.string());
   }
   std::error_code ec;
+  m.renamed = true;
   if (m.has_curve) {
     fs::rename(m.csv_part, m.csv_final, ec);
     if (ec) fail("cannot rename " + m.csv_part.string() + ": " + ec.message());

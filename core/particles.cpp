@@ -11,7 +11,7 @@ void ParticleStore::grow(Index cap) {
     vec.resize(static_cast<std::size_t>(cap));
     a.assign(vec);
   };
-  keep(x); keep(v); keep(L); keep(w); keep(f); keep(t); keep(inv_inertia); keep(q);
+  keep(x); keep(v); keep(L); keep(w); keep(f); keep(t); keep(inv_inertia); keep(fext); keep(axis); keep(q);
   keep(mass); keep(radius); keep(hl); keep(type); keep(world); keep(frozen); keep(id);
   cap_ = cap;
 }
@@ -35,6 +35,8 @@ ParticleIndex ParticleStore::add(const ParticleSpec& s) {
   f[k] = Vec3{};
   t[k] = Vec3{};
   inv_inertia[k] = Vec3{1.0 / in.It, 1.0 / in.It, 1.0 / in.Ia};
+  fext[k] = s.external_force;
+  axis[k] = math::rotate(q[k], Vec3{0, 0, 1});
   mass[k] = in.mass;
   radius[k] = s.radius;
   hl[k] = hl_;
@@ -48,7 +50,7 @@ ParticleIndex ParticleStore::add(const ParticleSpec& s) {
 
 void ParticleStore::to_device() {
   x.to_device(); v.to_device(); L.to_device(); w.to_device(); f.to_device(); t.to_device();
-  inv_inertia.to_device(); q.to_device(); mass.to_device(); radius.to_device(); hl.to_device();
+  inv_inertia.to_device(); fext.to_device(); axis.to_device(); q.to_device(); mass.to_device(); radius.to_device(); hl.to_device();
   type.to_device(); world.to_device(); frozen.to_device(); id.to_device();
 }
 void ParticleStore::to_host() {
@@ -62,14 +64,14 @@ kernels::ParticleView ParticleStore::view() {
   p.x = cut(x.span()); p.v = cut(v.span()); p.L = cut(L.span()); p.w = cut(w.span());
   p.f = cut(f.span()); p.t = cut(t.span()); p.q = cut(q.span());
   p.mass = cut(mass.span()); p.radius = cut(radius.span()); p.hl = cut(hl.span());
-  p.inv_inertia = cut(inv_inertia.span()); p.type = cut(type.span()); p.world = cut(world.span());
+  p.inv_inertia = cut(inv_inertia.span()); p.fext = cut(fext.span()); p.axis = cut(axis.span()); p.type = cut(type.span()); p.world = cut(world.span());
   p.frozen = cut(frozen.span());
   return p;
 }
 
 std::size_t ParticleStore::bytes() const {
   return x.bytes() + v.bytes() + L.bytes() + w.bytes() + f.bytes() + t.bytes() + inv_inertia.bytes() +
-         q.bytes() + mass.bytes() + radius.bytes() + hl.bytes() + type.bytes() + world.bytes() +
+         fext.bytes() + axis.bytes() + q.bytes() + mass.bytes() + radius.bytes() + hl.bytes() + type.bytes() + world.bytes() +
          frozen.bytes() + id.bytes();
 }
 
@@ -102,7 +104,7 @@ void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
   params.to_device(); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
 }
-void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); }
+void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); Tj.to_host(); }
 
 kernels::BondView BondStore::view() {
   kernels::BondView b;

@@ -29,11 +29,14 @@ struct ParticleSpec {
   int type = 0, world = 0;
   bool frozen = false;
   std::int64_t id = -1;      ///< -1: next free id
+  Vec3 external_force;       ///< constant force added every step (N), e.g. a test load
 };
 
 class ParticleStore {
  public:
   Array<Vec3> x, v, L, w, f, t, inv_inertia;
+  Array<Vec3> axis;          ///< world axis of each capsule (derived from q each step)
+  Array<Vec3> fext;          ///< constant external force per particle (N); zero unless set
   Array<Quat> q;
   Array<double> mass, radius, hl;
   Array<int> type, world;

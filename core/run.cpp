@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
 #include <unistd.h>
 
 #include "culm/config.hpp"
@@ -117,12 +118,22 @@ void SeriesRecorder::write(output::ResultWriter& w) const {
   for (const auto& kv : values) w.write_series(kv.first, time, kv.second);
 }
 
+void initialize_from_deck(Deck& deck, Simulation& sim) {
+  try {
+    sim.initialize();
+  } catch (const std::invalid_argument& e) {
+    Section root(deck, deck.root, "");
+    Section s = root.sub("simulation");
+    s.fail(sim.settings.dt > 0 ? "dt" : "dt_fraction", e.what());
+  }
+}
+
 RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   Simulation sim;
   PhysicsSetup setup;
   build_scene(deck, sim, setup);
   if (opt.seed >= 0) setup.seed = static_cast<std::uint64_t>(opt.seed);
-  sim.initialize();
+  initialize_from_deck(deck, sim);
   const std::int64_t nsteps = static_cast<std::int64_t>(std::llround(setup.duration / sim.dt()));
   const std::int64_t every = setup.output_interval > 0
                                  ? std::max<std::int64_t>(1, std::llround(setup.output_interval / sim.dt()))

@@ -55,6 +55,10 @@ void write_frame(output::ResultWriter& w, Simulation& sim);
 /// Run info for the writer.
 output::RunInfo run_info(const Deck& deck, std::uint64_t seed);
 
+/// sim.initialize(); a time step the deck cannot have (above the stable bound) becomes a
+/// DeckError at the deck's simulation.dt (or dt_fraction) key, so it names file and line.
+void initialize_from_deck(Deck& deck, Simulation& sim);
+
 /// `culm run`: build the scene from the deck, run it for its duration with output.
 RunSummary run_scene(Deck& deck, const RunOptions& opt);
 

@@ -3,6 +3,10 @@
 #include <cmath>
 #include <random>
 #include <set>
+#include <cctype>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
 
 namespace culm {
 using namespace math;
@@ -177,6 +181,54 @@ void finish_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
   if (setup.bond_creation == "contact") sim.create_bonds_by_contact(setup.bond_factor);
 }
 
+void read_lammps_data(const std::string& path, Simulation& sim, int type) {
+  std::ifstream in(path);
+  if (!in) throw DeckError(path + ": cannot open the data file");
+  std::string line;
+  std::string section;
+  std::map<long, ParticleIndex> by_id;
+  long lineno = 0;
+  auto bad = [&](const std::string& what) {
+    throw DeckError(path + ":" + std::to_string(lineno) + ": " + what);
+  };
+  while (std::getline(in, line)) {
+    ++lineno;
+    const auto hash = line.find('#');
+    std::string body = hash == std::string::npos ? line : line.substr(0, hash);
+    std::istringstream ls(body);
+    std::string first;
+    if (!(ls >> first)) continue;
+    if (first == "Atoms" || first == "Velocities") { section = first; continue; }
+    if (!std::isdigit(static_cast<unsigned char>(first[0])) && first[0] != '-') { section.clear(); continue; }
+    if (section == "Atoms") {
+      long id = std::stol(first);
+      int t = 0;
+      double d = 0, rho = 0;
+      Vec3 x;
+      if (!(ls >> t >> d >> rho >> x.x >> x.y >> x.z)) bad("expected 'id type diameter density x y z' (atom_style sphere)");
+      if (d <= 0 || rho <= 0) bad("expected a positive diameter and density");
+      ParticleSpec p;
+      p.position = x;
+      p.radius = 0.5 * d;
+      p.density = rho;
+      p.type = type;
+      p.id = id;
+      by_id[id] = sim.particles.add(p);
+    } else if (section == "Velocities") {
+      long id = std::stol(first);
+      Vec3 v, w;
+      if (!(ls >> v.x >> v.y >> v.z >> w.x >> w.y >> w.z)) bad("expected 'id vx vy vz wx wy wz'");
+      auto it = by_id.find(id);
+      if (it == by_id.end()) bad("velocity of an atom id not in the Atoms section");
+      const Index k = it->second;
+      sim.particles.v[k] = v;
+      sim.particles.w[k] = w;
+      sim.particles.L[k] = (1.0 / sim.particles.inv_inertia[k].x) * w;  // spheres
+    }
+  }
+  if (by_id.empty()) throw DeckError(path + ": no Atoms section with particles");
+}
+
 void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
   read_physics(deck, sim, setup, true);
   Section root(deck, deck.root, "");
@@ -208,6 +260,7 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
     p.velocity = s.vec3("velocity", Vec3{});
     p.angular_velocity = s.vec3("angular_velocity", Vec3{});
     p.frozen = s.flag("fixed", false);
+    p.external_force = s.vec3("external_force", Vec3{});
     p.radius = t.radius; p.length = t.length; p.type = t.type;
     p.density = sim.tables.materials[t.type].density;
     s.done();
@@ -240,6 +293,19 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
           p.density = sim.tables.materials[t.type].density;
           sim.particles.add(p);
         }
+  }
+  // particles from a LAMMPS/LIGGGHTS data file (atom_style sphere): the same initial
+  // state as a peer code's run
+  for (Section& s : root.tables("data_files")) {
+    const std::string rel = s.text("path");
+    const std::string mat = s.text("material");
+    const int type = sim.tables.find(mat);
+    if (type < 0) s.fail("material", "no material named '" + mat + "'");
+    s.text("format", "lammps", {"lammps"});
+    s.done();
+    std::filesystem::path path(rel);
+    if (path.is_relative()) path = std::filesystem::path(deck.file).parent_path() / path;
+    read_lammps_data(path.string(), sim, type);
   }
   for (Section& s : root.tables("planes")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Plane));
   for (Section& s : root.tables("rollers")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Roller));

@@ -38,6 +38,9 @@ void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_k
 void finish_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup);
 /// culm run: the whole scene deck.
 void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup);
+/// Particles from a LAMMPS data file (atom_style sphere: id type diameter density x y z,
+/// and Velocities), all of material `type`.
+void read_lammps_data(const std::string& path, Simulation& sim, int type);
 /// Names of the types (materials) of the simulation.
 std::vector<std::string> type_names(const Simulation& sim);
 /// Geometry from a [[planes]] or [[rollers]] entry.

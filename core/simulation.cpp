@@ -346,6 +346,7 @@ void Simulation::initialize() {
   fgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
   tgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
+  for (Index k = 0; k < n; ++k) particles.axis[k] = rotate(particles.q[k], Vec3{0, 0, 1});
   particles.to_device();
   bonds.to_device();
   build_bond_incidence();
@@ -395,14 +396,31 @@ void Simulation::step() {
           "or simulation.dt, and check for initial overlaps.";
     throw NumericalError(os.str());
   }
-  if (G > 0) {
-    auto gf = geo_pf_.span();
-    for (int g = 0; g < G; ++g) {
-      Vec3 s;
-      for (int d = 0; d < 3; ++d)
-        s[d] = backend::deterministic_sum<double>("culm::geometry_force", p.n, [&](Index i) { return gf(i * G + g)[d]; });
-      geo_force_[g] = s;
-    }
+  if (G > 0) sum_geometry_forces();
+}
+
+void Simulation::sum_geometry_forces() {
+  // fixed blocks summed in order: the sensor does not depend on the thread count
+  const int G = static_cast<int>(geometries.size());
+  const Index n = particles.size();
+  geo_pf_.to_host();
+  const Vec3* gf = geo_pf_.host();
+  constexpr Index block = 512;
+  const Index nb = (n + block - 1) / block;
+  std::vector<Vec3> partial(static_cast<std::size_t>(nb * G));
+  Vec3* pp = partial.data();
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+#pragma omp parallel for schedule(static) if (nb >= 8)
+#endif
+  for (Index b = 0; b < nb; ++b) {
+    const Index e = std::min(n, (b + 1) * block);
+    for (Index i = b * block; i < e; ++i)
+      for (int g = 0; g < G; ++g) pp[b * G + g] += gf[i * G + g];
+  }
+  for (int g = 0; g < G; ++g) {
+    Vec3 s{0, 0, 0};
+    for (Index b = 0; b < nb; ++b) s += pp[b * G + g];
+    geo_force_[g] = s;
   }
 }
 

@@ -133,6 +133,7 @@ class Simulation {
 
  private:
   void upload_geometry();
+  void sum_geometry_forces();
   void build_bond_incidence();
   kernels::PairView pair_view();
   kernels::IncidenceView incidence_view();

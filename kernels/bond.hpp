@@ -72,7 +72,13 @@ struct BondV2Law {
     s.ft = rotate_in_plane(s.ft);
     s.mt = rotate_in_plane(s.mt);
 
-    const Vec3 v = (vi + cross(wi, g.c - xi)) - (vj + cross(wj, g.c - xj));
+    // Relative velocity of the material points at c. The arms are taken at the middle of the
+    // step (x - dt/2 v: v is the velocity of this step's drift), so that a rigidly moving
+    // pair has zero relative velocity to second order in omega dt; arms at the end of the
+    // step leave a spurious normal strain rate omega^2 dt / 2 that accumulates while a
+    // bonded pair spins (objectivity, tests/test_bonds.cpp).
+    const Vec3 ai = g.c - xi + (0.5 * dt) * vi, aj = g.c - xj + (0.5 * dt) * vj;
+    const Vec3 v = (vi + cross(wi, ai)) - (vj + cross(wj, aj));
     const double vn = dot(v, n);
     const Vec3 vt = v - vn * n;
     const Vec3 w = wi - wj;

@@ -31,13 +31,22 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
       p.v(k) += h * p.f(k);
       p.L(k) += (0.5 * dt) * p.t(k);
       p.x(k) += dt * p.v(k);
-      p.q(k) = richardson(p.q(k), p.L(k), p.inv_inertia(k), dt);
-      p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
+      const Vec3 ii = p.inv_inertia(k);
+      if (ii.x == ii.z) {
+        // isotropic body (a sphere): omega = L / I does not depend on the orientation
+        p.w(k) = ii.x * p.L(k);
+        p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+      } else {
+        p.q(k) = richardson(p.q(k), p.L(k), ii, dt);
+        p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
+      }
     } else {
       p.x(k) += dt * p.v(k);
       p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
     }
-    const Vec3 a = p.hl(k) * particle_axis(p.q(k));
+    const Vec3 ax = particle_axis(p.q(k));
+    p.axis(k) = ax;
+    const Vec3 a = p.hl(k) * ax;
     const double d2 = max(norm2(p.x(k) - a - tip_ref(2 * k)), norm2(p.x(k) + a - tip_ref(2 * k + 1)));
     if (d2 > m) m = d2;
   }, backend::Max<double>(maxd2));
@@ -71,10 +80,26 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
   backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
     using namespace math;
     const int i = c.i(k), j = c.j(k);
-    const Segment si = capsule_segment(p.x(i), particle_axis(p.q(i)), p.hl(i));
-    const Segment sj = capsule_segment(p.x(j), particle_axis(p.q(j)), p.hl(j));
     const double ri = p.radius(i), rj = p.radius(j);
-    const ContactGeom g = segment_contact(si.P, si.d, ri, sj.P, sj.d, rj);
+    ContactGeom g;
+    if (p.hl(i) == 0 && p.hl(j) == 0) {
+      // sphere-sphere: the axis points are the centres
+      const Vec3 D = p.x(j) - p.x(i);
+      const double d2 = norm2(D), rs = ri + rj;
+      if (d2 >= rs * rs) g.touching = false;
+      else {
+        const double dist = sqrt(d2);
+        g.distance = dist;
+        g.overlap = rs - dist;
+        g.normal = dist > 0 ? D / dist : Vec3{0, 0, 1};
+        g.point = p.x(i) + (ri - 0.5 * g.overlap) * g.normal;
+        g.touching = true;
+      }
+    } else {
+      const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
+      const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
+      g = segment_contact(si.P, si.d, ri, sj.P, sj.d, rj);
+    }
     if (!g.touching) {
       c.shear(k) = Vec3{0, 0, 0};
       c.touching(k) = 0;
@@ -105,10 +130,29 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
   backend::parallel_for("culm::geometry_contacts", p.n, CULM_LAMBDA(Index i) {
     using namespace math;
     Vec3 F{0, 0, 0}, T{0, 0, 0};
-    const Vec3 axis = particle_axis(p.q(i));
+    const Vec3 axis = p.axis(i);
     const double r = p.radius(i);
     for (int g = 0; g < gv.n; ++g) {
       const GeomDesc& G = gv.g(g);
+      // bounding-sphere test first: most particles are far from most geometries
+      const double reach = r + p.hl(i);
+      if (G.kind == 0) {
+        if (dot(p.x(i) - G.point, G.dir) > reach) {
+          gv.shear((i * gv.n + g) * 2) = Vec3{0, 0, 0};
+          gv.shear((i * gv.n + g) * 2 + 1) = Vec3{0, 0, 0};
+          gv.force(i * gv.n + g) = Vec3{0, 0, 0};
+          continue;
+        }
+      } else {
+        const Vec3 d = p.x(i) - G.point;
+        const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
+        const double lim = reach + G.radius;
+        if (norm2(d - along * G.dir) > lim * lim) {
+          gv.shear((i * gv.n + g) * 2) = Vec3{0, 0, 0};
+          gv.force(i * gv.n + g) = Vec3{0, 0, 0};
+          continue;
+        }
+      }
       const ContactParams& cp = tab.at(p.world(i), p.type(i), G.type);
       Vec3 Fg{0, 0, 0};
       Vec3 pts[2];
@@ -178,12 +222,12 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   });
 }
 
-/// Step 6: each particle sums gravity, its pairs (as first, then as second), its bonds and
-/// its geometry loads, always in the same order.
+/// Step 6: each particle sums gravity and its external force, its pairs (as first, then as
+/// second), its bonds and its geometry loads, always in the same order.
 inline void gather(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
                    Span<Vec3> fgeo, Span<Vec3> tgeo, Vec3 gravity) {
   backend::parallel_for("culm::gather", p.n, CULM_LAMBDA(Index k) {
-    Vec3 F = p.mass(k) * gravity;
+    Vec3 F = p.mass(k) * gravity + p.fext(k);
     Vec3 T{0, 0, 0};
     for (Index e = inc.pair_off(k); e < inc.pair_off(k + 1); ++e) { F += c.F(e); T += c.Ti(e); }
     for (Index e = inc.rev_off(k); e < inc.rev_off(k + 1); ++e) {

@@ -19,6 +19,8 @@ struct ParticleView {
   Span<Quat> q;
   Span<double> mass, radius, hl;
   Span<Vec3> inv_inertia;   ///< body principal inverse moments (1/It, 1/It, 1/Ia)
+  Span<Vec3> axis;          ///< world axis R(q) e_z, refreshed by integrate_first
+  Span<Vec3> fext;          ///< constant external force (N), added in the gather
   Span<int> type, world;
   Span<unsigned char> frozen;  ///< 1: moves with its given v, w; ignores forces
 };

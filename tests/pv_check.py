@@ -20,7 +20,7 @@ import sys
 
 from paraview import servermanager as sm
 from paraview.simple import (Calculator, ColorBy, CreateView, Delete, ExtractBlock, Glyph,
-                             Render, SaveScreenshot, Show, Tube, XDMFReader)
+                             Render, SaveScreenshot, Show, XDMFReader)
 
 POINT_ARRAYS = ["velocity", "angular_velocity", "axis", "quaternion", "id", "type", "world",
                 "radius", "length"]
@@ -146,6 +146,15 @@ def render(reader, t, has_bonds, png):
     Delete(view)
     if not os.path.isfile(png) or os.path.getsize(png) == 0:
         print("pv_check: FAIL: no image written to " + png)
+        return False
+    # A blank picture (nothing drawn) has one colour only.
+    from vtkmodules.vtkIOImage import vtkPNGReader
+    img = vtkPNGReader()
+    img.SetFileName(png)
+    img.Update()
+    lo, hi = img.GetOutput().GetPointData().GetScalars().GetRange(0)
+    if lo == hi:
+        print("pv_check: FAIL: blank image " + png)
         return False
     print("pv_check: rendered " + png)
     return True

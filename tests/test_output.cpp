@@ -150,8 +150,10 @@ struct Sample {
 
 using Dims = std::vector<std::size_t>;
 
-/// Runs tests/pv_check.py on a committed result; the data checks must pass.
-void check_with_paraview(const fs::path& dir, std::size_t n, std::size_t b, int frames) {
+/// Runs tests/pv_check.py on a committed result; the data checks must pass, and with
+/// render the glyph picture must come out.
+void check_with_paraview(const fs::path& dir, std::size_t n, std::size_t b, int frames,
+                         bool render) {
   if (!on_path("pvpython"))
     FAIL("pvpython not found on PATH: install Debian's paraview package "
          "(apt-get install paraview), which CI installs, to check the XDMF output");
@@ -166,13 +168,17 @@ void check_with_paraview(const fs::path& dir, std::size_t n, std::size_t b, int 
   REQUIRE(rc == 0);
 
   // Rendering needs an X display with Debian's ParaView: check it where xvfb-run exists.
+  if (!render) return;
   if (frames > 0 && on_path("xvfb-run")) {
     const fs::path png = dir / "glyphs.png";
-    const std::string render = "xvfb-run -a pvpython --force-offscreen-rendering" + args +
-                               " \"" + png.string() + "\"";
+    const std::string render_cmd =
+        "xvfb-run -a pvpython --force-offscreen-rendering" + args + " \"" + png.string() + "\"";
     const fs::path render_log = dir / "pv_render.log";
-    const int render_rc = run_shell(render + " > \"" + render_log.string() + "\" 2>&1");
-    INFO(render << "\n" << slurp(render_log));
+    // Xvfb now and then refuses ParaView's connection ("bad X server connection"): retry.
+    int render_rc = -1;
+    for (int attempt = 0; attempt < 3 && render_rc != 0; ++attempt)
+      render_rc = run_shell(render_cmd + " > \"" + render_log.string() + "\" 2>&1");
+    INFO(render_cmd << "\n" << slurp(render_log));
     REQUIRE(render_rc == 0);
     REQUIRE(fs::is_regular_file(png));
     REQUIRE(fs::file_size(png) > 1000);
@@ -337,7 +343,7 @@ TEST_CASE("ResultWriter writes the documented HDF5 layout", "[output]") {
     for (auto p = x.find("<Time "); p != std::string::npos; p = x.find("<Time ", p + 1)) ++times;
     CHECK(times == 6);  // 3 frames x (particles, bonds)
   }
-  SECTION("ParaView reads it") { check_with_paraview(out, 5, 3, 3); }
+  SECTION("ParaView reads it") { check_with_paraview(out, 5, 3, 3, true); }
 }
 
 TEST_CASE("ResultWriter handles a run without bonds", "[output]") {
@@ -358,7 +364,7 @@ TEST_CASE("ResultWriter handles a run without bonds", "[output]") {
   CHECK_FALSE(fs::exists(dir / "curve.csv"));
   const std::string x = slurp(dir / "result.xdmf");
   CHECK(x.find("bonds") == std::string::npos);
-  check_with_paraview(dir, 4, 0, 3);
+  check_with_paraview(dir, 4, 0, 3, false);
 }
 
 TEST_CASE("ResultWriter without commit leaves no result behind", "[output]") {

@@ -77,7 +77,7 @@ def main(argv):
     ap.add_argument("inputs", nargs="+", help="run directories, result.h5 or curve.csv files")
     ap.add_argument("--label", action="append", default=[],
                     help="legend name for the next input (repeat, in input order)")
-    ap.add_argument("--title", default="Three-point bending: force vs deflection")
+    ap.add_argument("--title", default="Bending: force vs deflection")
     args = ap.parse_intermixed_args(argv[1:])
     if args.label and len(args.label) != len(args.inputs):
         ap.error("give one --label per input (%d labels, %d inputs)"
@@ -107,6 +107,7 @@ def main(argv):
     ax.set_ylabel("Force (N)")
     ax.set_title(args.title)
     ax.grid(True, alpha=0.3)
+    ax.margins(x=0.03, y=0.1)  # room for the maximum labels
     ax.legend(fontsize=9)
     fig.tight_layout()
     fig.savefig(args.out)

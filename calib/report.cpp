@@ -1,0 +1,355 @@
+#include "calib/report.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "calib/doe.hpp"
+
+namespace culm::calib {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// ---- TOML ---------------------------------------------------------------------------
+
+std::string toml_key(const std::string& k) {
+  bool bare = !k.empty();
+  for (char c : k)
+    bare = bare && (std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-');
+  if (bare) return k;
+  std::string o = "\"";
+  for (char c : k) {
+    if (c == '"' || c == '\\') o += '\\';
+    o += c;
+  }
+  return o + "\"";
+}
+
+std::string toml_string(const std::string& s) {
+  std::string o = "\"";
+  for (unsigned char c : s) {
+    switch (c) {
+      case '"': o += "\\\""; break;
+      case '\\': o += "\\\\"; break;
+      case '\n': o += "\\n"; break;
+      case '\t': o += "\\t"; break;
+      case '\r': o += "\\r"; break;
+      default:
+        if (c < 0x20) {
+          char b[8];
+          std::snprintf(b, sizeof b, "\\u%04x", c);
+          o += b;
+        } else {
+          o += static_cast<char>(c);
+        }
+    }
+  }
+  return o + "\"";
+}
+
+std::string toml_float(double v) {
+  if (std::isnan(v)) return "nan";
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  std::string s(buf, r.ptr);
+  if (s.find_first_of(".e") == std::string::npos) s += ".0";
+  return s;
+}
+
+bool is_table_array(const Toml& v) {
+  if (!v.is_array() || v.as_array().empty()) return false;
+  for (const auto& e : v.as_array())
+    if (!e.is_table()) return false;
+  return true;
+}
+
+std::string toml_inline(const Toml& v) {
+  switch (v.type()) {
+    case toml::value_t::boolean: return v.as_boolean() ? "true" : "false";
+    case toml::value_t::integer: return std::to_string(v.as_integer());
+    case toml::value_t::floating: return toml_float(v.as_floating());
+    case toml::value_t::string: return toml_string(v.as_string().str);
+    case toml::value_t::array: {
+      std::string o = "[";
+      bool first = true;
+      for (const auto& e : v.as_array()) {
+        o += (first ? "" : ", ") + toml_inline(e);
+        first = false;
+      }
+      return o + "]";
+    }
+    case toml::value_t::table: {
+      std::string o = "{";
+      bool first = true;
+      for (const auto& [k, e] : v.as_table()) {
+        o += (first ? " " : ", ") + toml_key(k) + " = " + toml_inline(e);
+        first = false;
+      }
+      return o + (first ? "}" : " }");
+    }
+    default: {
+      std::ostringstream os;
+      os << v;
+      return os.str();
+    }
+  }
+}
+
+void emit_table(std::ostringstream& os, const Toml& t, const std::string& path) {
+  for (const auto& [k, v] : t.as_table())
+    if (!v.is_table() && !is_table_array(v)) os << toml_key(k) << " = " << toml_inline(v) << "\n";
+  for (const auto& [k, v] : t.as_table()) {
+    const std::string p = path.empty() ? toml_key(k) : path + "." + toml_key(k);
+    if (v.is_table()) {
+      os << "\n[" << p << "]\n";
+      emit_table(os, v, p);
+    } else if (is_table_array(v)) {
+      for (const auto& e : v.as_array()) {
+        os << "\n[[" << p << "]]\n";
+        emit_table(os, e, p);
+      }
+    }
+  }
+}
+
+// ---- numbers for tables ---------------------------------------------------------------
+
+std::string f2(double v) {
+  if (!std::isfinite(v)) return "-";
+  char b[64];
+  std::snprintf(b, sizeof b, "%.2f", v);
+  return b;
+}
+
+std::string g(double v, int prec = 5) {
+  if (!std::isfinite(v)) return "-";
+  char b[64];
+  std::snprintf(b, sizeof b, "%.*g", prec, v);
+  return b;
+}
+
+std::string md(const std::string& s) {  // a table cell: escape pipes
+  std::string o;
+  for (char c : s) {
+    if (c == '|') o += "\\|";
+    else o += c;
+  }
+  return o;
+}
+
+std::string runs_text(const std::vector<double>& runs, const char* sep) {
+  std::string o;
+  for (std::size_t k = 0; k < runs.size(); ++k) o += (k ? sep : "") + (std::isfinite(runs[k]) ? f2(runs[k]) : std::string("failed"));
+  return o;
+}
+
+std::string shell_quote(const std::string& s) {
+  std::string o = "'";
+  for (char c : s) {
+    if (c == '\'') o += "'\\''";
+    else o += c;
+  }
+  return o + "'";
+}
+
+std::string tail_of(const fs::path& p, std::size_t n) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  std::string s = ss.str();
+  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
+  if (s.size() > n) s = "..." + s.substr(s.size() - n);
+  std::replace(s.begin(), s.end(), '\n', ' ');
+  return s;
+}
+
+}  // namespace
+
+std::string toml_text(const Toml& root) {
+  std::ostringstream os;
+  emit_table(os, root, "");
+  std::string s = os.str();
+  if (!s.empty() && s.front() == '\n') s.erase(0, 1);
+  return s;
+}
+
+std::string effects_csv(const std::vector<StageReport>& stages) {
+  std::ostringstream os;
+  os << "stage,kind,symbol,path,column,mean_lo_N,mean_hi_N,effect_N,partial_variance_N2,t,abs_t,significant,"
+        "standard_error_N,t_crit,df,alpha,total_variance_N2,grand_mean_N\n";
+  for (const auto& st : stages) {
+    if (!st.analysed) continue;
+    const EffectAnalysis& e = st.effects;
+    auto row = [&](const EffectRow& r, const char* kind, const std::string& path) {
+      os << csv_field(st.name) << "," << kind << "," << csv_field(r.name) << "," << csv_field(path) << "," << r.column + 1
+         << "," << num_text(r.mean_lo) << "," << num_text(r.mean_hi) << "," << num_text(r.effect) << ","
+         << num_text(r.partial_variance) << "," << num_text(r.t) << "," << num_text(std::abs(r.t)) << ","
+         << (r.significant ? 1 : 0) << "," << num_text(e.standard_error) << "," << num_text(e.t_crit) << "," << e.df
+         << "," << num_text(e.alpha) << "," << num_text(e.total_variance) << "," << num_text(e.grand_mean) << "\n";
+    };
+    for (std::size_t j = 0; j < e.factors.size(); ++j)
+      row(e.factors[j], "factor", j < st.factor_paths.size() ? st.factor_paths[j] : "");
+    for (const auto& r : e.dummies) row(r, "dummy", "");
+  }
+  return os.str();
+}
+
+std::string ascent_csv(const std::vector<StageReport>& stages) {
+  std::vector<std::string> cols;
+  for (const auto& st : stages)
+    for (const auto& s : st.ascent_symbols)
+      if (std::find(cols.begin(), cols.end(), s) == cols.end()) cols.push_back(s);
+  std::ostringstream os;
+  os << "stage,row,phase";
+  for (const auto& c : cols) os << "," << csv_field(c);
+  os << ",runs_N,n_runs,mean_N,chosen,target_N\n";
+  for (const auto& st : stages) {
+    for (const auto& r : st.ascent_rows) {
+      os << csv_field(st.name) << "," << r.row << "," << r.phase;
+      for (const auto& c : cols) {
+        const auto it = std::find(st.ascent_symbols.begin(), st.ascent_symbols.end(), c);
+        os << "," << (it == st.ascent_symbols.end() ? std::string() : num_text(r.values[it - st.ascent_symbols.begin()]));
+      }
+      std::string runs;
+      for (std::size_t k = 0; k < r.runs.size(); ++k) runs += (k ? ";" : "") + (std::isfinite(r.runs[k]) ? num_text(r.runs[k]) : "NaN");
+      os << "," << runs << "," << r.runs.size() << "," << num_text(r.mean) << "," << (r.chosen ? 1 : 0) << ","
+         << num_text(st.target) << "\n";
+    }
+  }
+  return os.str();
+}
+
+std::string report_markdown(const std::vector<StageReport>& stages, const std::string& deck_name,
+                            const std::map<std::string, std::string>& summary,
+                            const std::vector<std::string>& plot_files, const std::string& plot_note) {
+  std::ostringstream os;
+  auto get = [&](const char* k) {
+    const auto it = summary.find(k);
+    return it == summary.end() ? std::string() : it->second;
+  };
+  os << "# Calibration report\n\n";
+  os << "| | |\n|---|---|\n";
+  os << "| deck | `" << deck_name << "` |\n";
+  os << "| culm | " << get("culm") << " |\n";
+  os << "| runs | " << get("runs") << " |\n";
+  os << "| concurrent runs | " << get("workers") << " |\n";
+  os << "| wall time | " << get("wall") << " |\n\n";
+  if (stages.size() > 1) {
+    os << "Stages, each starting from the result of the one before: ";
+    for (std::size_t k = 0; k < stages.size(); ++k) os << (k ? ", " : "") << "`" << stages[k].name << "`";
+    os << ".\n\n";
+  }
+  for (const auto& st : stages) {
+    os << "## Stage `" << st.name << "`: target F_B = " << f2(st.target) << " N\n\n";
+    os << "Base: " << st.base << "; sample: " << st.sample << "; design: " << st.design_kind << "; " << st.runs
+       << " runs, " << st.failed << " failed, " << st.broken << " broken into more than one piece.\n\n";
+
+    // screening runs (the paper's Tables A1/A2 are of this form)
+    os << "### Screening runs\n\n| run |";
+    for (const auto& n : st.column_names) os << " " << md(n) << " |";
+    os << " F_B (N) | pieces |\n|---|";
+    for (std::size_t c = 0; c < st.column_names.size(); ++c) os << "---|";
+    os << "---|---|\n";
+    for (int i = 0; i < st.design.runs(); ++i) {
+      os << "| " << i + 1 << " |";
+      for (int v : st.design.x[i]) os << " " << (v > 0 ? "+" : "-") << " |";
+      os << " " << f2(i < static_cast<int>(st.screening.size()) ? st.screening[i] : NAN) << " | "
+         << (i < static_cast<int>(st.screening_pieces.size()) ? st.screening_pieces[i] : 1) << " |\n";
+    }
+    os << "\n";
+
+    if (st.analysed) {
+      const EffectAnalysis& e = st.effects;
+      os << "### Effect analysis (in the form of the paper's Tables 6 and 8)\n\n";
+      os << "| factor | mean at -1 (N) | mean at +1 (N) | effect (N) | partial variance (N²) | t | significant |\n";
+      os << "|---|---|---|---|---|---|---|\n";
+      for (const auto& r : e.factors)
+        os << "| " << md(r.name) << " | " << f2(r.mean_lo) << " | " << f2(r.mean_hi) << " | " << f2(r.effect) << " | "
+           << f2(r.partial_variance) << " | " << f2(r.t) << " | " << (r.significant ? "yes" : "no") << " |\n";
+      for (const auto& r : e.dummies)
+        os << "| *" << md(r.name) << "* (dummy) | " << f2(r.mean_lo) << " | " << f2(r.mean_hi) << " | " << f2(r.effect)
+           << " | " << f2(r.partial_variance) << " | " << f2(r.t) << " | " << (r.significant ? "yes (interactions?)" : "no")
+           << " |\n";
+      os << "\nGrand mean " << f2(e.grand_mean) << " N; total variance V_Ges = " << f2(e.total_variance)
+         << " N²; standard error S = " << g(e.standard_error, 4) << " N (RMS of " << e.dummies.size()
+         << " dummy effects); critical t = " << g(e.t_crit, 4) << " (alpha = " << g(e.alpha, 3) << ", "
+         << (e.two_sided ? "two-sided" : "one-sided") << ", df = " << e.df << ").\n\n";
+    }
+
+    os << "### Steepest ascent (in the form of the paper's Tables 7 and 9)\n\n";
+    if (st.ascent_run) {
+      os << "| no. |";
+      for (const auto& s : st.ascent_symbols) os << " " << md(s) << " |";
+      os << " runs F_B (N) | mean (N) |\n|---|";
+      for (std::size_t c = 0; c < st.ascent_symbols.size(); ++c) os << "---|";
+      os << "---|---|\n";
+      for (const auto& r : st.ascent_rows) {
+        os << "| " << (r.chosen ? "**" + std::to_string(r.row) + "**" : std::to_string(r.row)) << " |";
+        for (double v : r.values) os << " " << g(v) << " |";
+        os << " " << runs_text(r.runs, ", ") << " | " << (r.chosen ? "**" + f2(r.mean) + "**" : f2(r.mean)) << " |\n";
+      }
+      os << "\nCoarse rows span the levels in quarter steps (one run each); fine rows are tenth steps from the "
+            "last coarse point below the target (replicated runs); the chosen row (bold) has its verification "
+            "run too.\n\n";
+    }
+    os << "Outcome: " << st.outcome << ".";
+    if (st.chosen_row > 0) os << " Chosen: no. " << st.chosen_row << ".";
+    os << " Mean of " << st.final_runs.size() << " run" << (st.final_runs.size() == 1 ? "" : "s") << ": "
+       << f2(st.final_mean) << " N (" << (std::isfinite(st.signed_deviation) ? g(100 * st.signed_deviation, 3) : "-")
+       << " % from the target " << f2(st.target) << " N).\n\n";
+    for (const auto& n : st.ascent_notes) os << "- " << n << "\n";
+    if (!st.ascent_notes.empty()) os << "\n";
+
+    os << "### Final parameters\n\n| parameter | deck path | value | chosen by |\n|---|---|---|---|\n";
+    for (const auto& p : st.final_parameters)
+      os << "| " << md(p.symbol) << " | `" << p.path << "` | " << g(p.value, 6) << " | " << md(p.how) << " |\n";
+    os << "\nThe complete bending deck is `" << st.final_deck_file << "` (`culm bend " << st.final_deck_file << "`).\n\n";
+    for (const auto& f : plot_files)
+      if (f == "pareto-" + st.name + ".png" || f == "ascent-" + st.name + ".png")
+        os << "![" << (f[0] == 'p' ? "Pareto chart of |t|" : "Steepest-ascent path") << "](" << f << ")\n\n";
+  }
+  if (plot_files.empty() && !plot_note.empty()) os << "No plots: " << plot_note << ".\n\n";
+  os << "Files: `results.csv` (every run), `effects.csv`, `ascent.csv`, `final.toml` (the last stage's deck), "
+        "`runs/<key>/` (each run's deck.toml, result.h5, curve.csv), `journal.jsonl` (what a restart reuses).\n";
+  return os.str();
+}
+
+fs::path find_plot_script() {
+  const char* env = std::getenv("CULM_PLOT_SCRIPT");
+  if (env && *env) return fs::path(env);
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (ec) return {};
+  const fs::path dir = exe.parent_path();
+  for (const fs::path& c : {dir / ".." / ".." / "tools", dir / ".." / "tools", dir / ".." / "share" / "culm" / "tools"}) {
+    const fs::path p = c / "plot_calibration.py";
+    if (fs::exists(p, ec)) return fs::weakly_canonical(p, ec);
+  }
+  return {};
+}
+
+std::string run_plots(const std::string& python, const fs::path& script, const fs::path& dir) {
+  std::error_code ec;
+  if (!fs::exists(script, ec)) return "the plot script " + script.string() + " does not exist";
+  if (::access(python.c_str(), X_OK) != 0 && python.find('/') != std::string::npos)
+    return python + " is not an executable python (set CULM_PYTHON or [plots] python)";
+  const fs::path log = dir / "plots.log";
+  const std::string cmd = shell_quote(python) + " " + shell_quote(script.string()) + " " + shell_quote(dir.string()) +
+                          " > " + shell_quote(log.string()) + " 2>&1";
+  const int rc = std::system(cmd.c_str());
+  if (rc != 0)
+    return python + " " + script.filename().string() + " failed (status " + std::to_string(rc) + "; is matplotlib installed?): " +
+           tail_of(log, 400);
+  return "";
+}
+
+}  // namespace culm::calib

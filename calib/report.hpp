@@ -1,0 +1,86 @@
+#pragma once
+/// \file report.hpp
+/// What `culm calibrate` writes besides results.csv: report.md with tables in the form of
+/// the paper's Tables 6-9, the same tables as CSV (effects.csv, ascent.csv), complete
+/// bending decks (final.toml) and the PNG plots drawn by tools/plot_calibration.py.
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "calib/ascent.hpp"
+#include "calib/design.hpp"
+#include "calib/effects.hpp"
+#include "core/deck.hpp"
+
+namespace culm::calib {
+
+/// TOML text of a table tree: plain keys first, then [sub.tables], numbers in their
+/// shortest exact form, so the text reads back to the same values.
+std::string toml_text(const Toml& root);
+
+/// How a parameter of the final deck was chosen.
+struct FinalParameter {
+  std::string symbol, path;
+  double value = 0;
+  std::string how;  ///< "ascent", "midpoint", "override", "equality", ...
+};
+
+/// One row of the ascent table of a stage.
+struct AscentTableRow {
+  int row = 0;
+  std::string phase;
+  std::vector<double> values;
+  std::vector<double> runs;
+  double mean = 0;
+  bool chosen = false;
+};
+
+/// Everything the report needs about one stage.
+struct StageReport {
+  std::string name;
+  double target = 0;
+  std::string base;         ///< where the stage's deck came from (text)
+  std::string sample;       ///< sample kind
+  std::string design_kind;  ///< e.g. "plackett-burman N = 16"
+  Design design;
+  std::vector<std::string> column_names;  ///< factor symbols, then dummies
+  std::vector<std::string> factor_paths;
+  std::vector<double> screening;          ///< response per design run
+  std::vector<int> screening_pieces;      ///< most pieces of a design run's replicates
+  bool analysed = false;
+  EffectAnalysis effects;
+  std::vector<std::string> ascent_symbols, ascent_paths;
+  std::vector<std::string> ascent_notes;  ///< forced factors, overrides that took a factor out, ...
+  bool ascent_run = false;
+  AscentResult ascent;
+  std::vector<AscentTableRow> ascent_rows;  ///< coarse and fine rows, then nothing else
+  std::string outcome;
+  int chosen_row = 0;
+  std::vector<double> chosen_values;   ///< of the ascent factors
+  std::vector<double> final_runs;
+  double final_mean = 0, deviation = 0, signed_deviation = 0;
+  std::vector<FinalParameter> final_parameters;
+  std::string final_deck_file;  ///< file name in DIR
+  int runs = 0, failed = 0, broken = 0;
+};
+
+/// effects.csv: stage, kind, symbol, path, column, means, effect, variance, t, significant,
+/// and the stage's S, t_crit, df.
+std::string effects_csv(const std::vector<StageReport>& stages);
+/// ascent.csv: stage, row, phase, one column per ascent factor (union over stages), runs
+/// (';'-separated), mean, chosen, target.
+std::string ascent_csv(const std::vector<StageReport>& stages);
+/// report.md.
+std::string report_markdown(const std::vector<StageReport>& stages, const std::string& deck_name,
+                             const std::map<std::string, std::string>& summary,
+                             const std::vector<std::string>& plot_files, const std::string& plot_note);
+
+/// Where tools/plot_calibration.py is: $CULM_PLOT_SCRIPT, or next to the executable
+/// (<exe>/../../tools, <exe>/../tools, <exe>/../share/culm/tools). Empty when not found.
+std::filesystem::path find_plot_script();
+/// Runs the plot script on DIR with the given python; returns "" on success, else why not.
+/// The script's output goes to DIR/plots.log.
+std::string run_plots(const std::string& python, const std::filesystem::path& script, const std::filesystem::path& dir);
+
+}  // namespace culm::calib

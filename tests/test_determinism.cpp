@@ -1,0 +1,145 @@
+// Determinism: a 3000-element settling run gives bitwise identical positions, velocities,
+// orientations and angular velocities with 1 and 2 OpenMP threads and from run to run
+// (no atomics, fixed-order gathers and sums); `culm run examples/settle.toml` writes
+// identical frame and series data with --threads 1 and --threads 2.
+#include <catch2/catch.hpp>
+
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "backends/backend.hpp"
+#include "core/output.hpp"
+#include "test_helpers.hpp"
+
+using namespace culm;
+using namespace culm::math;
+namespace T = culm::test;
+
+namespace {
+
+struct State {
+  std::vector<Vec3> x, v, w, L;
+  std::vector<Quat> q;
+  Index rebuilds = 0, touching = 0, pairs = 0;
+};
+
+bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
+template <class V>
+bool same(const V& a, const V& b) {
+  return a.size() == b.size() && bitwise_equal(a.data(), b.data(), a.size() * sizeof(a[0]));
+}
+
+/// 3000 elements (capsules and spheres alternately, random axes and velocities) in a
+/// box under gravity, stepped `steps` times with `threads` threads.
+State settle(int threads, int steps) {
+  const int before = backend::concurrency();
+  backend::set_threads(threads);
+  const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
+  Simulation sim;
+  T::setup_tables(sim, {grain, wall}, T::coefficients(0.4, 0.5, 0.05));
+  sim.settings.gravity = Vec3{0, 0, -9.81};
+  const int nx = 15, ny = 10, nz = 20;
+  const double r = 1e-3, len = 4e-3, pitch = 4.3e-3;
+  const double bx = nx * pitch, by = ny * pitch;
+  sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{0, 0, 1}));
+  sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{1, 0, 0}));
+  sim.geometries.push_back(T::plane(1, Vec3{bx, 0, 0}, Vec3{-1, 0, 0}));
+  sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{0, 1, 0}));
+  sim.geometries.push_back(T::plane(1, Vec3{0, by, 0}, Vec3{0, -1, 0}));
+  std::mt19937_64 rng(11);
+  auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  int k = 0;
+  for (int iz = 0; iz < nz; ++iz)
+    for (int iy = 0; iy < ny; ++iy)
+      for (int ix = 0; ix < nx; ++ix, ++k) {
+        const Vec3 x{(ix + 0.5) * pitch, (iy + 0.5) * pitch, (iz + 0.5) * pitch};
+        const Vec3 v{U(-0.3, 0.3), U(-0.3, 0.3), U(-0.3, 0.3)}, w{U(-100, 100), U(-100, 100), U(-100, 100)};
+        const Vec3 axis{U(-1, 1), U(-1, 1), U(-1, 1) + 1e-3};
+        sim.particles.add(k % 2 ? T::capsule(sim, 0, x, axis, r, len, v, w) : T::sphere(sim, 0, x, r, v, w));
+      }
+  sim.initialize();
+  State s;
+  for (int i = 0; i < steps; ++i) {
+    sim.step();
+    s.touching = std::max(s.touching, sim.touching_pairs());
+  }
+  sim.particles.to_host();
+  const ParticleStore& P = sim.particles;
+  for (Index i = 0; i < P.size(); ++i) {
+    s.x.push_back(P.x[i]); s.v.push_back(P.v[i]); s.w.push_back(P.w[i]); s.L.push_back(P.L[i]); s.q.push_back(P.q[i]);
+  }
+  s.rebuilds = sim.rebuilds();
+  s.pairs = sim.candidate_pairs();
+  backend::set_threads(before);
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("determinism: 3000-element settling, 1 vs 2 threads and run to run, bitwise identical state", "[determinism]") {
+  const int steps = 150;
+  const State a = settle(1, steps);
+  const State b = settle(2, steps);
+  const State c = settle(2, steps);
+  INFO("rebuilds " << a.rebuilds << ", candidate pairs " << a.pairs << ", max touching " << a.touching);
+  // the run exercised what can break determinism: parallel loops (n >= kParallelMin),
+  // contacts, and neighbour rebuilds
+  CHECK(a.x.size() >= static_cast<std::size_t>(backend::kParallelMin));
+  CHECK(a.pairs >= backend::kParallelMin);
+  CHECK(a.touching > 100);
+  CHECK(a.rebuilds >= 2);
+  CHECK(same(a.x, b.x));
+  CHECK(same(a.v, b.v));
+  CHECK(same(a.q, b.q));
+  CHECK(same(a.w, b.w));
+  CHECK(same(a.L, b.L));
+  CHECK(same(b.x, c.x));
+  CHECK(same(b.v, c.v));
+  CHECK(same(b.q, c.q));
+  CHECK(same(b.w, c.w));
+}
+
+TEST_CASE("determinism through the CLI: culm run examples/settle.toml --threads 1 and 2 write identical frames and series",
+          "[determinism][cli]") {
+  T::ScratchDir dir("determinism_cli");
+  const std::string deck = T::quote(std::string(CULM_SOURCE_DIR) + "/examples/settle.toml");
+  // a shortened run: the first impacts on the floor and among the grains
+  const std::string common = " --quiet --set simulation.duration=0.1 --set output.interval=0.02";
+  const auto r1 = T::run_culm("run " + deck + " --threads 1 --out " + T::quote((dir.path / "t1").string()) + common);
+  const auto r2 = T::run_culm("run " + deck + " --threads 2 --out " + T::quote((dir.path / "t2").string()) + common);
+  INFO(r1.output << r2.output);
+  REQUIRE(r1.exit_code == 0);
+  REQUIRE(r2.exit_code == 0);
+  output::ResultFile f1(dir.path / "t1" / "result.h5"), f2(dir.path / "t2" / "result.h5");
+  CHECK(f1.int_attribute("threads") == 1);
+  CHECK(f2.int_attribute("threads") == 2);
+  const auto frames = f1.frame_names();
+  REQUIRE(frames == f2.frame_names());
+  REQUIRE(frames.size() >= 5);
+  int datasets = 0;
+  for (const auto& fr : frames) {
+    const std::string g = "/frames/" + fr;
+    const auto names = f1.list(g);
+    REQUIRE(names == f2.list(g));
+    CHECK(f1.double_attribute("time", g) == f2.double_attribute("time", g));
+    for (const auto& n : names) {
+      const auto a = f1.read_double(g + "/" + n), b = f2.read_double(g + "/" + n);
+      INFO(g << "/" << n);
+      CHECK(a.dims == b.dims);
+      CHECK(same(a.data, b.data));
+      ++datasets;
+    }
+  }
+  for (const auto& s : f1.list("/series")) {
+    const auto a = f1.read_double("/series/" + s + "/value"), b = f2.read_double("/series/" + s + "/value");
+    INFO("/series/" << s);
+    CHECK(same(a.data, b.data));
+  }
+  // the grains moved: the last frame differs from the first
+  const auto p0 = f1.read_double("/frames/" + frames.front() + "/position");
+  const auto pn = f1.read_double("/frames/" + frames.back() + "/position");
+  CHECK(!same(p0.data, pn.data));
+  CHECK(datasets > 20);
+}

@@ -1,0 +1,221 @@
+// Neighbour candidates against a brute-force O(N^2) list (STYLE, tests): at every build
+// the list is exactly the pairs (i < j, same world) whose surface gap is below the skin;
+// between builds every touching pair is in it. Degenerate inputs: 0 and 1 particle, all
+// in one cell, particles exactly on cell faces, several worlds.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <random>
+#include <set>
+#include <utility>
+#include <vector>
+
+#include "kernels/capsule.hpp"
+#include "test_helpers.hpp"
+
+using namespace culm;
+using namespace culm::math;
+namespace T = culm::test;
+using PairList = std::vector<std::pair<int, int>>;
+
+namespace {
+
+/// Surface gap of particles i and j (negative when they overlap), from their axis segments.
+double gap(const ParticleStore& P, Index i, Index j) {
+  const auto si = kernels::capsule_segment(P.x[i], rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
+  const auto sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
+  return -kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap;
+}
+
+/// Surface gap of two particle specifications (before they are added).
+double spec_gap(const ParticleSpec& a, const ParticleSpec& b) {
+  auto seg = [](const ParticleSpec& s) {
+    const double hl = s.length > 2 * s.radius ? 0.5 * s.length - s.radius : 0.0;
+    return kernels::capsule_segment(s.position, rotate(normalized(s.orientation), Vec3{0, 0, 1}), hl);
+  };
+  const auto sa = seg(a), sb = seg(b);
+  return -kernels::segment_contact(sa.P, sa.d, a.radius, sb.P, sb.d, b.radius).overlap;
+}
+
+/// Brute force: pairs i < j of one world with gap < limit, sorted; pairs within a relative
+/// 1e-9 of the limit (undecidable in floating point) go to `border` instead.
+PairList brute(Simulation& sim, double limit, PairList* border = nullptr) {
+  sim.particles.to_host();
+  const ParticleStore& P = sim.particles;
+  PairList out;
+  for (Index i = 0; i < P.size(); ++i)
+    for (Index j = i + 1; j < P.size(); ++j) {
+      if (P.world[i] != P.world[j]) continue;
+      const double g = gap(P, i, j);
+      const double eps = 1e-9 * (P.radius[i] + P.radius[j] + P.hl[i] + P.hl[j]);
+      if (std::fabs(g - limit) <= eps) { if (border) border->emplace_back(i, j); continue; }
+      if (g < limit) out.emplace_back(static_cast<int>(i), static_cast<int>(j));
+    }
+  return out;
+}
+
+/// The simulation's list with borderline pairs removed, after checking it is sorted, i < j.
+PairList listed(Simulation& sim, const PairList& border) {
+  PairList c = sim.candidate_list();
+  CHECK(std::is_sorted(c.begin(), c.end()));
+  for (const auto& p : c) CHECK(p.first < p.second);
+  CHECK(std::adjacent_find(c.begin(), c.end()) == c.end());
+  PairList out;
+  for (const auto& p : c)
+    if (!std::binary_search(border.begin(), border.end(), p)) out.push_back(p);
+  return out;
+}
+
+void check_equal_to_brute(Simulation& sim) {
+  PairList border;
+  const PairList b = brute(sim, sim.skin(), &border);
+  std::sort(border.begin(), border.end());
+  const PairList c = listed(sim, border);
+  INFO(sim.particles.size() << " particles, skin " << sim.skin() << ": " << c.size() << " listed, " << b.size()
+                            << " by brute force, " << border.size() << " on the border");
+  CHECK(c == b);
+}
+
+}  // namespace
+
+TEST_CASE("neighbour list == brute force at every build, touching pairs always listed, over rebuilds (mixed capsules "
+          "and spheres in a box, random motion)",
+          "[neighbors]") {
+  const Material A = T::internode(), S = T::steel();
+  Simulation sim;
+  T::setup_tables(sim, {A, S}, T::coefficients(0.9, 0.3, 0.05));
+  std::mt19937_64 rng(42);
+  auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  const double box = 12e-3;
+  for (const Vec3& n : {Vec3{1, 0, 0}, Vec3{-1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, -1, 0}, Vec3{0, 0, 1}, Vec3{0, 0, -1}})
+    sim.geometries.push_back(T::plane(1, (n.x + n.y + n.z < 0) ? Vec3{box, box, box} : Vec3{0, 0, 0}, n));
+  // random non-overlapping placement: half spheres, half capsules, random axes
+  std::vector<ParticleSpec> specs;
+  for (int tries = 0; specs.size() < 120 && tries < 100000; ++tries) {
+    const bool cap = specs.size() % 2 == 1;
+    const double r = U(0.5e-3, 0.8e-3), len = cap ? U(2.2 * r, 6e-3) : 0.0;
+    const double reach = cap ? 0.5 * len : r;
+    const Vec3 x{U(reach, box - reach), U(reach, box - reach), U(reach, box - reach)};
+    const Vec3 axis = unit(Vec3{U(-1, 1), U(-1, 1), U(-1, 1)});
+    ParticleSpec s = cap ? T::capsule(sim, 0, x, axis, r, len) : T::sphere(sim, 0, x, r);
+    s.velocity = Vec3{U(-2, 2), U(-2, 2), U(-2, 2)};
+    s.angular_velocity = Vec3{U(-1500, 1500), U(-1500, 1500), U(-1500, 1500)};
+    bool clash = false;
+    for (const auto& o : specs) clash = clash || spec_gap(o, s) < 0.05e-3;
+    if (!clash) specs.push_back(s);
+  }
+  const int placed = static_cast<int>(specs.size());
+  for (const auto& s : specs) sim.particles.add(s);
+  REQUIRE(placed == 120);
+  sim.initialize();
+  check_equal_to_brute(sim);
+  Index last_build = sim.rebuilds();
+  int builds_checked = 0, max_touching = 0;
+  long touching_total = 0;
+  for (int s = 0; s < 2500; ++s) {
+    sim.step();
+    if (sim.rebuilds() != last_build) {  // rebuilt during this step, at the current positions
+      last_build = sim.rebuilds();
+      check_equal_to_brute(sim);
+      ++builds_checked;
+    }
+    const PairList touching = brute(sim, 0.0);
+    const PairList c = sim.candidate_list();
+    int missing = 0;
+    for (const auto& p : touching)
+      if (!std::binary_search(c.begin(), c.end(), p)) ++missing;
+    if (missing) FAIL_CHECK("step " << s << ": " << missing << " touching pairs are not candidates");
+    CHECK(sim.touching_pairs() == static_cast<Index>(touching.size()));
+    max_touching = std::max<int>(max_touching, static_cast<int>(touching.size()));
+    touching_total += static_cast<long>(touching.size());
+  }
+  INFO("rebuilds checked " << builds_checked << ", max touching pairs " << max_touching);
+  CHECK(builds_checked >= 10);
+  CHECK(touching_total > 100);  // the motion did bring particles into contact
+}
+
+TEST_CASE("neighbour list degenerate inputs: 0 and 1 particle", "[neighbors]") {
+  const Material A = T::internode();
+  SECTION("no particle") {
+    Simulation sim;
+    T::setup_tables(sim, {A}, T::coefficients(0.5, 0.5, 0.0));
+    sim.settings.dt = 1e-7;
+    sim.settings.skin = 1e-4;
+    sim.initialize();
+    CHECK(sim.candidate_list().empty());
+    for (int s = 0; s < 5; ++s) sim.step();
+    sim.rebuild_neighbours();
+    CHECK(sim.candidate_list().empty());
+    CHECK(sim.touching_pairs() == 0);
+  }
+  SECTION("one particle, moving across many skins") {
+    Simulation sim;
+    T::setup_tables(sim, {A}, T::coefficients(0.5, 0.5, 0.0));
+    sim.particles.add(T::capsule(sim, 0, Vec3{0, 0, 0}, Vec3{1, 1, 0}, 0.5e-3, 3e-3, Vec3{5, 0, 0}, Vec3{0, 0, 2000}));
+    sim.initialize();
+    CHECK(sim.candidate_list().empty());
+    for (int s = 0; s < 500; ++s) sim.step();
+    CHECK(sim.rebuilds() > 2);
+    CHECK(sim.candidate_list().empty());
+  }
+}
+
+TEST_CASE("neighbour list == brute force: all in one cell, particles exactly on cell faces, several worlds",
+          "[neighbors]") {
+  const Material A = T::internode();
+  std::mt19937_64 rng(5);
+  auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  SECTION("all in one cell: one long capsule sets the cell size, 40 small spheres inside it") {
+    Simulation sim;
+    T::setup_tables(sim, {A}, T::coefficients(0.5, 0.5, 0.0));
+    sim.settings.skin = 0.05e-3;
+    sim.particles.add(T::capsule(sim, 0, Vec3{0, 0, 0}, Vec3{1, 0, 0}, 0.5e-3, 20e-3));
+    for (int k = 0; k < 40; ++k)
+      sim.particles.add(T::sphere(sim, 0, Vec3{U(-2e-3, 2e-3), U(-2e-3, 2e-3), U(-2e-3, 2e-3)}, U(0.1e-3, 0.3e-3)));
+    sim.initialize();
+    check_equal_to_brute(sim);
+    CHECK(!sim.candidate_list().empty());
+  }
+  SECTION("on cell faces: coordinates at exact multiples of the cell size 2 r_bound + skin") {
+    for (bool capsules : {false, true}) {
+      Simulation sim;
+      T::setup_tables(sim, {A}, T::coefficients(0.5, 0.5, 0.0));
+      const double r = 0.5e-3, len = capsules ? 2e-3 : 0.0, skin = 0.1e-3;
+      const double rb = capsules ? 0.5 * len : r;
+      const double cell = 2 * rb + skin;  // find_candidates' cell edge; the lowest particle is at 0
+      sim.settings.skin = skin;
+      sim.particles.add(T::sphere(sim, 0, Vec3{0, 0, 0}, r));
+      for (int k = 0; k < 300; ++k) {
+        Vec3 x;
+        for (int d = 0; d < 3; ++d) {
+          const double c = U(0, 1);
+          // on a face, at half a cell (the middle of a cell), or anywhere
+          x[d] = c < 0.6 ? std::floor(U(0, 6)) * cell : (c < 0.8 ? (std::floor(U(0, 6)) + 0.5) * cell : U(0, 6 * cell));
+        }
+        sim.particles.add(capsules ? T::capsule(sim, 0, x, Vec3{U(-1, 1), U(-1, 1), U(-1, 1)}, r, len)
+                                   : T::sphere(sim, 0, x, r));
+      }
+      sim.initialize();
+      INFO((capsules ? "capsules" : "spheres"));
+      check_equal_to_brute(sim);
+    }
+  }
+  SECTION("two worlds on top of each other: no pair across worlds") {
+    Simulation sim;
+    sim.tables.materials = {A};
+    sim.tables.resize(2);
+    sim.tables.set_contact(0, 0, 0, T::coefficients(0.5, 0.5, 0.0));
+    sim.tables.set_contact(1, 0, 0, T::coefficients(0.5, 0.5, 0.0));
+    sim.settings.gravity = Vec3{0, 0, 0};
+    for (int k = 0; k < 200; ++k) {
+      ParticleSpec s = T::capsule(sim, 0, Vec3{U(0, 8e-3), U(0, 8e-3), U(0, 8e-3)}, Vec3{U(-1, 1), U(-1, 1), U(-1, 1)},
+                                  0.4e-3, U(0.8e-3, 3e-3));
+      s.world = k % 2;
+      sim.particles.add(s);
+    }
+    sim.initialize();
+    check_equal_to_brute(sim);
+    sim.particles.to_host();
+    for (const auto& p : sim.candidate_list()) CHECK(sim.particles.world[p.first] == sim.particles.world[p.second]);
+  }
+}
