@@ -42,7 +42,10 @@ build=build
 [ "$backend" != openmp ] && build=build-$backend
 werror=OFF
 [ "$mode" = test ] && werror=ON
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCULM_BACKEND="$backend" -DCULM_WERROR=$werror >/dev/null
+ref=""
+# a non-default backend is compared with the openmp build when there is one
+[ "$backend" != openmp ] && [ -x build/cli/culm ] && ref="-DCULM_REFERENCE_BINARY=$PWD/build/cli/culm"
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DCULM_BACKEND="$backend" -DCULM_WERROR=$werror $ref >/dev/null
 cmake --build "$build" -j "$(nproc)"
 
 case "$mode" in

@@ -61,7 +61,9 @@ inline void set_threads(int n) {
 struct ScopeGuard {
   ScopeGuard(int& argc, char** argv) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
-    if (!Kokkos::is_initialized()) { Kokkos::initialize(argc, argv); owner_ = true; }
+    // Not argc/argv: Kokkos would take culm's own --threads for its option of that name.
+    (void)argc; (void)argv;
+    if (!Kokkos::is_initialized()) { Kokkos::initialize(); owner_ = true; }
 #else
     (void)argc; (void)argv;
 #endif

@@ -145,9 +145,10 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
   };
   std::vector<Index> count(static_cast<std::size_t>(n), 0);
   backend::Index* cnt = count.data();
-  // count and fill are independent per row: parallel over rows on host data
+  // count and fill are independent per row: parallel over rows on host data (not below two
+  // chunks of rows, where one thread does all the work and the fork/join is pure overhead)
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(dynamic, 256)
+#pragma omp parallel for schedule(dynamic, 256) if (n >= 512)
 #endif
   for (Index i = 0; i < n; ++i) {
     Index c = 0;
@@ -159,7 +160,7 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
   int* out = nbr.data();
   const Index* o = off.data();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(dynamic, 256)
+#pragma omp parallel for schedule(dynamic, 256) if (n >= 512)
 #endif
   for (Index i = 0; i < n; ++i) {
     Index e = o[i];

@@ -9,3 +9,14 @@ target_compile_definitions(culm_tests PRIVATE
 add_dependencies(culm_tests culm)
 catch_discover_tests(culm_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR}
   PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
+
+# Backends agree: the same bending run with this build and a reference build (openmp),
+# compared frame by frame to 1e-12 relative. setup.sh passes the reference when it exists.
+set(CULM_REFERENCE_BINARY "" CACHE FILEPATH "culm binary of another backend to compare with")
+if(CULM_REFERENCE_BINARY)
+  add_test(NAME backends_agree_bend
+    COMMAND ${CMAKE_COMMAND} -E env OMP_NUM_THREADS=2 bash -c
+      "set -e; d=$(mktemp -d); '$<TARGET_FILE:culm>' bend '${CMAKE_SOURCE_DIR}/examples/node.toml' --quiet --out $d/this --set bending.speed=0.2 --set bending.settle_time=0.002 --set bending.stroke=0.002 >/dev/null; \
+       '${CULM_REFERENCE_BINARY}' bend '${CMAKE_SOURCE_DIR}/examples/node.toml' --quiet --out $d/ref --set bending.speed=0.2 --set bending.settle_time=0.002 --set bending.stroke=0.002 >/dev/null; \
+       /usr/bin/python3 '${CMAKE_SOURCE_DIR}/tools/compare_results.py' $d/this/result.h5 $d/ref/result.h5 --rtol 1e-12; rm -rf $d")
+endif()

@@ -39,7 +39,7 @@ class Generator {
   /// d rotated by angle th about an axis perpendicular to it.
   Vec3 tilt(Vec3 d, double th) {
     const Vec3 ax = unit(cross(d, direction()));
-    return cos(th) * d + sin(th) * cross(ax, d);
+    return std::cos(th) * d + std::sin(th) * cross(ax, d);
   }
 
   Pair make(int family) {

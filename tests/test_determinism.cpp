@@ -1,4 +1,4 @@
-// Determinism: a 3000-element settling run gives bitwise identical positions, velocities,
+// Determinism: a 3240-element settling run gives bitwise identical positions, velocities,
 // orientations and angular velocities with 1 and 2 OpenMP threads and from run to run
 // (no atomics, fixed-order gathers and sums); `culm run examples/settle.toml` writes
 // identical frame and series data with --threads 1 and --threads 2.
@@ -31,8 +31,10 @@ bool same(const V& a, const V& b) {
   return a.size() == b.size() && bitwise_equal(a.data(), b.data(), a.size() * sizeof(a[0]));
 }
 
-/// 3000 elements (capsules and spheres alternately, random axes and velocities) in a
-/// box under gravity, stepped `steps` times with `threads` threads.
+/// 3240 elements in a box under gravity, stepped `steps` times with `threads` threads:
+/// layers of spheres (r = 1 mm on a 2.15 mm square grid) alternating with layers of
+/// capsules lying along x (tip gaps 0.15 mm), so every element starts within the skin of
+/// its neighbours, with random velocities and spins.
 State settle(int threads, int steps) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
@@ -40,9 +42,9 @@ State settle(int threads, int steps) {
   Simulation sim;
   T::setup_tables(sim, {grain, wall}, T::coefficients(0.4, 0.5, 0.05));
   sim.settings.gravity = Vec3{0, 0, -9.81};
-  const int nx = 15, ny = 10, nz = 20;
-  const double r = 1e-3, len = 4e-3, pitch = 4.3e-3;
-  const double bx = nx * pitch, by = ny * pitch;
+  const int nx = 20, ny = 12, nz = 18;
+  const double r = 1e-3, p = 2.15e-3;
+  const double bx = nx * p, by = ny * p;
   sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{0, 0, 1}));
   sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{1, 0, 0}));
   sim.geometries.push_back(T::plane(1, Vec3{bx, 0, 0}, Vec3{-1, 0, 0}));
@@ -50,14 +52,15 @@ State settle(int threads, int steps) {
   sim.geometries.push_back(T::plane(1, Vec3{0, by, 0}, Vec3{0, -1, 0}));
   std::mt19937_64 rng(11);
   auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
-  int k = 0;
   for (int iz = 0; iz < nz; ++iz)
     for (int iy = 0; iy < ny; ++iy)
-      for (int ix = 0; ix < nx; ++ix, ++k) {
-        const Vec3 x{(ix + 0.5) * pitch, (iy + 0.5) * pitch, (iz + 0.5) * pitch};
+      for (int ix = 0; ix < nx; ++ix) {
+        const bool capsules = iz % 2 == 1;
+        if (capsules && ix % 2 == 1) continue;
         const Vec3 v{U(-0.3, 0.3), U(-0.3, 0.3), U(-0.3, 0.3)}, w{U(-100, 100), U(-100, 100), U(-100, 100)};
-        const Vec3 axis{U(-1, 1), U(-1, 1), U(-1, 1) + 1e-3};
-        sim.particles.add(k % 2 ? T::capsule(sim, 0, x, axis, r, len, v, w) : T::sphere(sim, 0, x, r, v, w));
+        const Vec3 x{(ix + (capsules ? 1.0 : 0.5)) * p, (iy + 0.5) * p, (iz + 0.5) * p};
+        sim.particles.add(capsules ? T::capsule(sim, 0, x, Vec3{1, 0, 0}, r, 2 * p - 0.15e-3, v, w)
+                                   : T::sphere(sim, 0, x, r, v, w));
       }
   sim.initialize();
   State s;
@@ -78,7 +81,7 @@ State settle(int threads, int steps) {
 
 }  // namespace
 
-TEST_CASE("determinism: 3000-element settling, 1 vs 2 threads and run to run, bitwise identical state", "[determinism]") {
+TEST_CASE("determinism: 3240-element settling, 1 vs 2 threads and run to run, bitwise identical state", "[determinism]") {
   const int steps = 150;
   const State a = settle(1, steps);
   const State b = settle(2, steps);

@@ -226,10 +226,11 @@ struct ImpactResult {
 enum class ImpactKind { SphereSphere, SpherePlane, CapsuleEnd };
 
 /// Head-on impact without gravity, run until the bodies separate.
-ImpactResult impact(ImpactKind kind, double e, double v0) {
+ImpactResult impact(ImpactKind kind, double e, double v0, double dt_fraction) {
   const Material A = T::internode(), S = T::steel();
   Simulation sim;
   T::setup_tables(sim, {A, S}, T::coefficients(e, 0.4, 0.0));
+  sim.settings.dt_fraction = dt_fraction;
   const double r = 1.0e-3, L = 8e-3, hl = 0.5 * L - r, gap = 2e-6;
   ImpactResult res;
   res.v0 = v0;
@@ -283,28 +284,44 @@ TEST_CASE("Hertz-dashpot reference: RK4 converged (1e-5) and exact for e = 1", "
   CHECK(ode_restitution(1.0, Es, Rs, ms, v0, 20000) == Approx(1.0).epsilon(1e-7));
 }
 
-TEST_CASE("realised restitution, head-on sphere-sphere, sphere-plane, capsule end-first: |e_sim/e_ode - 1| < 1%",
+TEST_CASE("realised restitution vs the Hertz-dashpot ODE (|e_sim/e_ode - 1| < 1% at dt = 0.025 T_R, < 6% at the "
+          "default 0.2 T_R) in head-on sphere-sphere, sphere-plane and capsule end-first impacts",
           "[hertz][restitution]") {
-  // Reference: the model's own e(e_input) relation from ode_restitution (the Tsuji beta is
-  // exact only for a linear spring, so e_ode differs from the input e by a few per cent).
+  // Reference: the model's own e(e_input) relation from ode_restitution. (It turns out to
+  // reproduce the input e to better than 1e-6: the 2 sqrt(5/6) factor with the tangent
+  // stiffness S_n makes the Tsuji relation exact for this Hertz dashpot; checked below.)
+  // The time-discrete impact converges to it at first order in dt (the damping force sees
+  // the half-step velocity; the contact starts and ends between steps): e = 0.2 comes out
+  // 1-5 % low at the default dt = 0.2 T_R (~30 steps per contact), < 1 % at 0.025 T_R.
   const double v0 = 0.5;
-  if (verbose()) std::printf("restitution: e_in  e_ode   sphere-sphere  sphere-plane  capsule-end  (e_sim; steps in contact)\n");
+  if (verbose())
+    std::printf("restitution: e_in  e_ode    e_sim (steps in contact) sphere-sphere, sphere-plane, capsule-end "
+                "at dt = 0.025 T_R | at 0.2 T_R\n");
   for (int i = 2; i <= 9; ++i) {
     const double e = 0.1 * i;
-    const ImpactResult ss = impact(ImpactKind::SphereSphere, e, v0);
-    const ImpactResult sp = impact(ImpactKind::SpherePlane, e, v0);
-    const ImpactResult ce = impact(ImpactKind::CapsuleEnd, e, v0);
+    const ImpactResult ss = impact(ImpactKind::SphereSphere, e, v0, 0.025);
+    const ImpactResult sp = impact(ImpactKind::SpherePlane, e, v0, 0.025);
+    const ImpactResult ce = impact(ImpactKind::CapsuleEnd, e, v0, 0.025);
     const double ref_ss = ode_restitution(e, ss.Es, ss.Rs, ss.ms, ss.v0, 20000);
     const double ref_sp = ode_restitution(e, sp.Es, sp.Rs, sp.ms, sp.v0, 20000);
     const double ref_ce = ode_restitution(e, ce.Es, ce.Rs, ce.ms, ce.v0, 20000);
+    const ImpactResult ss2 = impact(ImpactKind::SphereSphere, e, v0, 0.2);
+    const ImpactResult sp2 = impact(ImpactKind::SpherePlane, e, v0, 0.2);
+    const ImpactResult ce2 = impact(ImpactKind::CapsuleEnd, e, v0, 0.2);
     if (verbose())
-      std::printf("restitution: %.1f  %.4f  %.4f (%d)  %.4f (%d)  %.4f (%d)   ode/in - 1 = %+.2f%%\n", e, ref_ss,
-                  ss.e, ss.contact_steps, sp.e, sp.contact_steps, ce.e, ce.contact_steps, 100 * (ref_ss / e - 1));
+      std::printf("restitution: %.1f  %.5f  %.4f (%d)  %.4f (%d)  %.4f (%d) | %.4f (%d)  %.4f (%d)  %.4f (%d)\n", e,
+                  ref_ss, ss.e, ss.contact_steps, sp.e, sp.contact_steps, ce.e, ce.contact_steps, ss2.e,
+                  ss2.contact_steps, sp2.e, sp2.contact_steps, ce2.e, ce2.contact_steps);
     INFO("e_in = " << e << ": e_ode = " << ref_ss << " / " << ref_sp << " / " << ref_ce << ", e_sim = " << ss.e
-                   << " / " << sp.e << " / " << ce.e);
+                   << " / " << sp.e << " / " << ce.e << " (0.025 T_R), " << ss2.e << " / " << sp2.e << " / " << ce2.e
+                   << " (0.2 T_R)");
+    CHECK(std::fabs(ref_ss / e - 1) < 1e-5);  // for the record: the implied relation is e itself
     CHECK(ss.e == Approx(ref_ss).epsilon(0.01));
     CHECK(sp.e == Approx(ref_sp).epsilon(0.01));
     CHECK(ce.e == Approx(ref_ce).epsilon(0.01));
+    CHECK(ss2.e == Approx(ref_ss).epsilon(0.06));
+    CHECK(sp2.e == Approx(ref_sp).epsilon(0.06));
+    CHECK(ce2.e == Approx(ref_ce).epsilon(0.06));
     // head-on: no transverse motion, no spin
     CHECK(ss.side < 1e-12);
     CHECK(sp.side < 1e-12);

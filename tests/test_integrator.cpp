@@ -40,8 +40,8 @@ TEST_CASE("capsule inertia: I_zz = m_c r^2/2 + 4/5 m_h r^2, I_xx by the parallel
   CHECK(sp.Ia == Approx(0.4 * sp.mass * r * r).epsilon(1e-12));
 }
 
-TEST_CASE("free tumbling capsule, 1e5 Verlet/Richardson steps of 3e-7 s: energy and angular momentum to 1e-6, "
-          "axis on the analytic precession cone (1e-5)",
+TEST_CASE("free tumbling capsule (1e5 Verlet/Richardson steps of 3e-7 s) conserves energy and angular momentum "
+          "to 1e-6 and stays on the analytic precession cone (1e-5)",
           "[integrator]") {
   // Torque-free symmetric top (I_1 = I_2 = I_t, I_3 = I_a): L is constant, the axis a
   // precesses about L at Omega = |L| / I_t, the body spins about a at
@@ -91,7 +91,7 @@ TEST_CASE("free tumbling capsule, 1e5 Verlet/Richardson steps of 3e-7 s: energy 
   CHECK(axis_err < 1e-5);
   CHECK(frame_err < 1e-4);
   // translation is untouched by rotation: x = v t
-  CHECK(sim.particles.x[0].x == Approx(0.1 * t).epsilon(1e-12));
+  CHECK(sim.particles.x[0].x == Approx(0.1 * t).epsilon(1e-10));  // 1e5 additions of v dt
 }
 
 TEST_CASE("free flight under gravity: velocity Verlet is exact for a constant force (x = x0 + v0 t + g t^2/2, rel 1e-12)",

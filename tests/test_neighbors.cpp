@@ -5,6 +5,8 @@
 #include <catch2/catch.hpp>
 
 #include <algorithm>
+#include <cstdio>
+#include <cstdlib>
 #include <random>
 #include <set>
 #include <utility>
@@ -86,12 +88,12 @@ TEST_CASE("neighbour list == brute force at every build, touching pairs always l
   T::setup_tables(sim, {A, S}, T::coefficients(0.9, 0.3, 0.05));
   std::mt19937_64 rng(42);
   auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
-  const double box = 12e-3;
+  const double box = 10e-3;
   for (const Vec3& n : {Vec3{1, 0, 0}, Vec3{-1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, -1, 0}, Vec3{0, 0, 1}, Vec3{0, 0, -1}})
     sim.geometries.push_back(T::plane(1, (n.x + n.y + n.z < 0) ? Vec3{box, box, box} : Vec3{0, 0, 0}, n));
   // random non-overlapping placement: half spheres, half capsules, random axes
   std::vector<ParticleSpec> specs;
-  for (int tries = 0; specs.size() < 120 && tries < 100000; ++tries) {
+  for (int tries = 0; specs.size() < 150 && tries < 200000; ++tries) {
     const bool cap = specs.size() % 2 == 1;
     const double r = U(0.5e-3, 0.8e-3), len = cap ? U(2.2 * r, 6e-3) : 0.0;
     const double reach = cap ? 0.5 * len : r;
@@ -101,12 +103,12 @@ TEST_CASE("neighbour list == brute force at every build, touching pairs always l
     s.velocity = Vec3{U(-2, 2), U(-2, 2), U(-2, 2)};
     s.angular_velocity = Vec3{U(-1500, 1500), U(-1500, 1500), U(-1500, 1500)};
     bool clash = false;
-    for (const auto& o : specs) clash = clash || spec_gap(o, s) < 0.05e-3;
+    for (const auto& o : specs) clash = clash || spec_gap(o, s) < 0.02e-3;
     if (!clash) specs.push_back(s);
   }
   const int placed = static_cast<int>(specs.size());
   for (const auto& s : specs) sim.particles.add(s);
-  REQUIRE(placed == 120);
+  REQUIRE(placed == 150);
   sim.initialize();
   check_equal_to_brute(sim);
   Index last_build = sim.rebuilds();
@@ -130,6 +132,9 @@ TEST_CASE("neighbour list == brute force at every build, touching pairs always l
     touching_total += static_cast<long>(touching.size());
   }
   INFO("rebuilds checked " << builds_checked << ", max touching pairs " << max_touching);
+  if (std::getenv("CULM_TEST_VERBOSE"))
+    std::printf("neighbours: %d builds checked, %ld touching pair-steps, at most %d at once, %lld candidates now\n",
+                builds_checked, touching_total, max_touching, static_cast<long long>(sim.candidate_pairs()));
   CHECK(builds_checked >= 10);
   CHECK(touching_total > 100);  // the motion did bring particles into contact
 }
