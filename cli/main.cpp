@@ -1,5 +1,7 @@
 // culm: the command line. Argument parsing and subcommands only; the work is in core/ and calib/.
 #include <cmath>
+#include <cstdlib>
+#include <unistd.h>
 #include <cstdio>
 #include <functional>
 #include <iostream>
@@ -68,6 +70,16 @@ int guarded(const std::function<int()>& f) {
 }  // namespace
 
 int main(int argc, char** argv) {
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  // OpenMP threads that spin while they wait make 2 threads many times slower than 1 on a
+  // machine whose cores are shared. libgomp reads the wait policy when it loads, so set a
+  // passive default (unless the user chose one) and start again with it.
+  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("CULM_NO_REEXEC")) {
+    setenv("OMP_WAIT_POLICY", "passive", 1);
+    setenv("CULM_NO_REEXEC", "1", 1);
+    execv("/proc/self/exe", argv);  // returns only on failure: then go on as we are
+  }
+#endif
   culm::backend::ScopeGuard guard(argc, argv);
   CLI::App app{"culm: DEM for bonded sphero-cylinder stalk models"};
   app.require_subcommand(0, 1);

@@ -160,6 +160,31 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   double contact_travel = -1;
   double fsum = 0;
   std::int64_t fcount = 0;
+  // Side of each broken bond, decided when the break is first seen (at every curve sample
+  // and at the end): tension side = bond midpoint below the local axis of the bent sample,
+  // the mean height of the elements within 0.75 element lengths along x (its own ring, or
+  // the two rings of a tip-to-tip bond). Not the whole sample's mean height, which the
+  // middle sags below by up to the stroke, and not after the run, when a broken sample has
+  // fallen apart.
+  std::vector<unsigned char> seen(static_cast<std::size_t>(sim.bonds.size()), 0);
+  auto note_breaks = [&]() {
+    sim.bonds.status.to_host();
+    bool fresh = false;
+    for (Index k = 0; k < sim.bonds.size() && !fresh; ++k) fresh = sim.bonds.status[k] != kernels::kBondIntact && !seen[k];
+    if (!fresh) return;
+    sim.particles.x.to_host();
+    const double reach = 0.75 * setup.geometry.element_length;
+    for (Index k = 0; k < sim.bonds.size(); ++k) {
+      if (sim.bonds.status[k] == kernels::kBondIntact || seen[k]) continue;
+      seen[k] = 1;
+      const Vec3 mid = 0.5 * (sim.particles.x[sim.bonds.i[k]] + sim.particles.x[sim.bonds.j[k]]);
+      double zsum = 0;
+      Index n = 0;
+      for (Index m = 0; m < sim.particles.size(); ++m)
+        if (std::fabs(sim.particles.x[m].x - mid.x) <= reach) { zsum += sim.particles.x[m].z; ++n; }
+      if (n > 0 && mid.z < zsum / n) res.broken_tension_side++;
+    }
+  };
   const double t0 = wall_time();
   std::int64_t s = 0;
   for (s = 1; s <= max_steps; ++s) {
@@ -176,6 +201,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
           res.force.push_back(fsum / fcount);
           fsum = 0;
           fcount = 0;
+          note_breaks();
           if (travel - contact_travel >= rig.stroke - 1e-12) break;
         }
       } else if (travel > rig.gap + 5e-3) {
@@ -199,30 +225,15 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   res.element_steps_per_s = res.wall_s > 0 ? static_cast<double>(res.elements) * res.steps / res.wall_s : 0;
   Index intact;
   sim.bonds.count(intact, res.broken_tension, res.broken_shear);
-  // where the broken bonds are: pair type and side of the sample axis
-  sim.particles.to_host();
+  // where the broken bonds are: pair type (and side, classified above when each broke)
+  note_breaks();
   {
-    // the tension side is below the local axis of the bent sample: the mean height of the
-    // elements within 0.75 element lengths along x of the bond (its own ring, or the two
-    // rings of a tip-to-tip bond), not the mean of the whole sample, whose middle sags by
-    // up to the stroke
-    const double reach = 0.75 * setup.geometry.element_length;
-    auto local_axis_z = [&](double xb) {
-      double zsum = 0;
-      Index n = 0;
-      for (Index k = 0; k < sim.particles.size(); ++k)
-        if (std::fabs(sim.particles.x[k].x - xb) <= reach) { zsum += sim.particles.x[k].z; ++n; }
-      return n > 0 ? zsum / n : 0.0;
-    };
     const auto names = type_names(sim);
     const int T = sim.tables.ntypes();
     for (Index k = 0; k < sim.bonds.size(); ++k) {
       if (sim.bonds.status[k] == kernels::kBondIntact) continue;
       const int bt = sim.bonds.type[k];
       res.broken_by_pair[names[bt / T] + "-" + names[bt % T]]++;
-      const int i = sim.bonds.i[k], j = sim.bonds.j[k];
-      const Vec3 mid = 0.5 * (sim.particles.x[i] + sim.particles.x[j]);
-      if (mid.z < local_axis_z(mid.x)) res.broken_tension_side++;
     }
   }
   res.pieces = count_pieces(sim);
@@ -230,12 +241,14 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   smooth_and_max(res.deflection, res.force, window, rig.stroke, res.force_smoothed, res.F_max_N, res.deflection_at_max_mm);
   res.deflection_at_max_mm *= 1e3;
   for (double f : res.force) res.F_max_raw_N = std::max(res.F_max_raw_N, f);
-  // abrupt drops in the sampled curve
+  // abrupt drops in the sampled curve, from forces of at least 10 % of the curve's maximum:
+  // the first-contact bounce of a fast plunger (a few N, back to 0) is not a drop of the
+  // loaded sample
   {
     const std::size_t look = static_cast<std::size_t>(std::max(1.0, std::round(1e-4 / rig.sample_spacing)));
     for (std::size_t k = 0; k + look < res.force.size();) {
       const double a = res.force[k], b = res.force[k + look];
-      if (a - b > std::max(1.0, 0.05 * a)) { ++res.force_drops; k += look; }
+      if (a >= 0.1 * res.F_max_raw_N && a - b > std::max(1.0, 0.05 * a)) { ++res.force_drops; k += look; }
       else ++k;
     }
   }

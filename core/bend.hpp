@@ -37,7 +37,7 @@ struct BendResult {
   Index elements = 0, bonds = 0, broken_tension = 0, broken_shear = 0;
   std::map<std::string, Index> broken_by_pair;   ///< e.g. "internode-node" -> count
   Index broken_tension_side = 0;   ///< broken bonds below the local sample axis (mean z of the elements within 0.75 L in x)
-  int force_drops = 0;             ///< abrupt drops: > 5 % (and > 1 N) within 0.1 mm of travel
+  int force_drops = 0;             ///< abrupt drops: > 5 % (and > 1 N) within 0.1 mm of travel, from >= 10 % of the maximum
   int pieces = 1;                  ///< connected pieces of the intact bond graph
   std::int64_t steps = 0;
   double dt = 0, wall_s = 0, element_steps_per_s = 0;

@@ -112,7 +112,7 @@ const char* kFamily[] = {"generic", "parallel", "near-parallel", "collinear",
 
 }  // namespace
 
-TEST_CASE("segment closest points vs exact 1-D minimisation, 1.2e5 pairs (tol 1e-10 scale; near-parallel sin(theta)(h1+h2))",
+TEST_CASE("segment closest points vs exact 1-D minimisation, 1.2e5 pairs (tol 1e-10 scale, near-parallel sin(theta)(h1+h2))",
           "[capsule]") {
   // D_kernel = |C2 - C1| from closest_segment_params. The closest points lie on the
   // segments (s, t in [0, 1]), so D_kernel >= D_true; it must also not exceed the exact

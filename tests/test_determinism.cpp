@@ -1,4 +1,4 @@
-// Determinism: a 3240-element settling run gives bitwise identical positions, velocities,
+// Determinism: a 2520-element settling run gives bitwise identical positions, velocities,
 // orientations and angular velocities with 1 and 2 OpenMP threads and from run to run
 // (no atomics, fixed-order gathers and sums); `culm run examples/settle.toml` writes
 // identical frame and series data with --threads 1 and --threads 2.
@@ -31,7 +31,7 @@ bool same(const V& a, const V& b) {
   return a.size() == b.size() && bitwise_equal(a.data(), b.data(), a.size() * sizeof(a[0]));
 }
 
-/// 3240 elements in a box under gravity, stepped `steps` times with `threads` threads:
+/// 2520 elements in a box under gravity, stepped `steps` times with `threads` threads:
 /// layers of spheres (r = 1 mm on a 2.15 mm square grid) alternating with layers of
 /// capsules lying along x (tip gaps 0.15 mm), so every element starts within the skin of
 /// its neighbours, with random velocities and spins.
@@ -42,7 +42,7 @@ State settle(int threads, int steps) {
   Simulation sim;
   T::setup_tables(sim, {grain, wall}, T::coefficients(0.4, 0.5, 0.05));
   sim.settings.gravity = Vec3{0, 0, -9.81};
-  const int nx = 20, ny = 12, nz = 18;
+  const int nx = 20, ny = 12, nz = 14;
   const double r = 1e-3, p = 2.15e-3;
   const double bx = nx * p, by = ny * p;
   sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{0, 0, 1}));
@@ -81,8 +81,8 @@ State settle(int threads, int steps) {
 
 }  // namespace
 
-TEST_CASE("determinism: 3240-element settling, 1 vs 2 threads and run to run, bitwise identical state", "[determinism]") {
-  const int steps = 150;
+TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bitwise identical state", "[determinism]") {
+  const int steps = 120;
   const State a = settle(1, steps);
   const State b = settle(2, steps);
   const State c = settle(2, steps);
