@@ -95,8 +95,13 @@ void parallel_for(const char* label, Index n, const F& f) {
   Kokkos::parallel_for(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f);
 #elif CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
-  // Small loops (a single bending sample) cost more to fork than to run.
-#pragma omp parallel for schedule(static) if (n >= kParallelMin)
+  // Small loops (a single bending sample) cost more to fork than to run; decided here,
+  // since even a parallel region with if(false) calls into the runtime.
+  if (n < kParallelMin) {
+    for (Index i = 0; i < n; ++i) f(i);
+    return;
+  }
+#pragma omp parallel for schedule(static)
   for (Index i = 0; i < n; ++i) f(i);
 #else
   (void)label;
@@ -120,7 +125,12 @@ template <class Op, class T, class F>
 void native_reduce(Index n, const F& f, T& result) {
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel if (n >= kParallelMin)
+  if (n < kParallelMin) {
+    for (Index i = 0; i < n; ++i) f(i, total);
+    result = total;
+    return;
+  }
+#pragma omp parallel
   {
     T local = Op::init();
 #pragma omp for schedule(static) nowait

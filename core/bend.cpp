@@ -222,6 +222,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   res.dt = dt;
   res.elements = sim.particles.size();
   res.bonds = sim.bonds.size();
+  res.bytes = sim.bytes();
   res.element_steps_per_s = res.wall_s > 0 ? static_cast<double>(res.elements) * res.steps / res.wall_s : 0;
   Index intact;
   sim.bonds.count(intact, res.broken_tension, res.broken_shear);
@@ -277,7 +278,8 @@ Json bend_json(const BendResult& r) {
   for (const auto& kv : r.broken_by_pair) bp.num(kv.first, kv.second);
   j.obj("bonds_broken_by_pair", bp).num("force_drops", r.force_drops).num("pieces", r.pieces)
       .num("phi0_deg", r.phi0_deg).num("steps", r.steps).num("dt", r.dt).num("wall_s", r.wall_s)
-      .num("element_steps_per_s", r.element_steps_per_s).str("result", r.result.string());
+      .num("element_steps_per_s", r.element_steps_per_s).num("bytes", static_cast<double>(r.bytes))
+      .str("result", r.result.string());
   return j;
 }
 }  // namespace culm

@@ -41,6 +41,7 @@ struct BendResult {
   int pieces = 1;                  ///< connected pieces of the intact bond graph
   std::int64_t steps = 0;
   double dt = 0, wall_s = 0, element_steps_per_s = 0;
+  std::size_t bytes = 0;          ///< solver memory: stores, lists, history, buffers
   double phi0_deg = 0;
   std::string sample_kind;
   std::filesystem::path result;

@@ -92,9 +92,8 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const 
   i[k] = pi; j[k] = pj; type[k] = bond_type;
   anchor_i[k] = ai; anchor_j[k] = aj;
   params[k] = p;
-  kernels::BondState s;
-  s.n_prev = n0;
-  state[k] = s;
+  (void)n0;
+  state[k] = kernels::BondState{};
   status[k] = kernels::kBondIntact;
   F[k] = Vec3{}; Ti[k] = Vec3{}; Tj[k] = Vec3{};
   return k;

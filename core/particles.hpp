@@ -47,6 +47,8 @@ class ParticleStore {
   /// Append a particle (host side); call sync() before stepping.
   ParticleIndex add(const ParticleSpec& s);
   void reserve(Index n);
+  /// Release the capacity beyond size() (the store grows by doubling while it is built).
+  void shrink_to_fit() { if (cap_ > n_) grow(n_); }
   /// Push host edits to the execution space.
   void to_device();
   void to_host();
@@ -75,6 +77,7 @@ class BondStore {
 
   Index size() const { return n_; }
   BondIndex add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const kernels::BondParams& p, Vec3 n0);
+  void shrink_to_fit() { if (cap_ > n_) grow(n_); }
   void to_device();
   void to_host();
   kernels::BondView view();

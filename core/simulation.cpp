@@ -286,6 +286,7 @@ void Simulation::upload_geometry() {
     d.radius = s.radius;
     d.half_length = 0.5 * s.length;
     d.velocity = s.velocity_at(time_);
+    d.slot = geo_slot_[g];
     geo_desc_[g] = d;
   }
   geo_desc_.to_device();
@@ -342,11 +343,19 @@ void Simulation::initialize() {
   const Index n = particles.size();
   const int G = static_cast<int>(geometries.size());
   geo_desc_.resize(G);
-  geo_shear_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * G * 2)));
-  geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * G)));
+  geo_slot_.assign(static_cast<std::size_t>(G), 0);
+  geo_slots_ = 0;
+  for (int g = 0; g < G; ++g) {
+    geo_slot_[g] = geo_slots_;
+    geo_slots_ += geometries[g].kind == Geometry::Plane ? 2 : 1;
+  }
+  geo_shear_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * geo_slots_)));
+  geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(((n + kernels::kSensorBlock - 1) / kernels::kSensorBlock) * G)));
   fgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
   tgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
+  particles.shrink_to_fit();
+  bonds.shrink_to_fit();
   for (Index k = 0; k < n; ++k) particles.axis[k] = rotate(particles.q[k], Vec3{0, 0, 1});
   particles.to_device();
   bonds.to_device();
@@ -358,7 +367,7 @@ void Simulation::initialize() {
   upload_geometry();
   kernels::ParticleView p = particles.view();
   kernels::TableView tab{T, contact_table_.span()};
-  kernels::GeomView gv{G, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
+  kernels::GeomView gv{G, geo_slots_, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
   kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, 0.0, fgeo_.span(), tgeo_.span());
   kernels::gather(p, pair_view(), bonds.view(), incidence_view(), fgeo_.span(), tgeo_.span(), settings.gravity);
@@ -376,7 +385,7 @@ void Simulation::step() {
   const int T = tables.ntypes();
   const int G = static_cast<int>(geometries.size());
   kernels::TableView tab{T, contact_table_.span()};
-  kernels::GeomView gv{G, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
+  kernels::GeomView gv{G, geo_slots_, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
   const kernels::PairView c = pair_view();
   const kernels::BondView b = bonds.view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
@@ -401,23 +410,11 @@ void Simulation::step() {
 }
 
 void Simulation::sum_geometry_forces() {
-  // fixed blocks summed in order: the sensor does not depend on the thread count
+  // the block partials summed in order: the sensor does not depend on the thread count
   const int G = static_cast<int>(geometries.size());
-  const Index n = particles.size();
+  const Index nb = (particles.size() + kernels::kSensorBlock - 1) / kernels::kSensorBlock;
   geo_pf_.to_host();
-  const Vec3* gf = geo_pf_.host();
-  constexpr Index block = 512;
-  const Index nb = (n + block - 1) / block;
-  std::vector<Vec3> partial(static_cast<std::size_t>(nb * G));
-  Vec3* pp = partial.data();
-#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(static) if (nb >= 8)
-#endif
-  for (Index b = 0; b < nb; ++b) {
-    const Index e = std::min(n, (b + 1) * block);
-    for (Index i = b * block; i < e; ++i)
-      for (int g = 0; g < G; ++g) pp[b * G + g] += gf[i * G + g];
-  }
+  const Vec3* pp = geo_pf_.host();
   for (int g = 0; g < G; ++g) {
     Vec3 s{0, 0, 0};
     for (Index b = 0; b < nb; ++b) s += pp[b * G + g];

@@ -153,6 +153,8 @@ class Simulation {
   Array<kernels::GeomDesc> geo_desc_;
   Array<Vec3> geo_shear_, geo_pf_, fgeo_, tgeo_;
   std::vector<Vec3> geo_force_;
+  std::vector<int> geo_slot_;
+  int geo_slots_ = 0;
   Array<kernels::ContactParams> contact_table_;
 };
 

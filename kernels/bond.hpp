@@ -26,7 +26,6 @@ struct BondParams {
 struct BondState {
   double fn = 0, mn = 0;
   Vec3 ft, mt;
-  Vec3 n_prev;
 };
 
 enum BondStatus : unsigned char { kBondIntact = 0, kBondBrokenTension = 1, kBondBrokenShear = 2 };
@@ -90,7 +89,6 @@ struct BondV2Law {
     s.ft += (-p.St * A * dt) * vt;
     s.mn += -p.St * J * wn * dt;
     s.mt += (-p.Sn * I * dt) * wt;
-    s.n_prev = n;
 
     sigma = s.fn / A + norm(s.mt) * p.RB / I;
     tau = norm(s.ft) / A + fabs(s.mn) * p.RB / J;

@@ -127,8 +127,14 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
 template <class Law>
 void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const TableView& tab,
                                double dt, Span<Vec3> fgeo, Span<Vec3> tgeo) {
-  backend::parallel_for("culm::geometry_contacts", p.n, CULM_LAMBDA(Index i) {
+  // One work item per block of particles: each block sums its particles' forces on each
+  // geometry in a fixed order (the sensor), with no per-particle x geometry buffer.
+  const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
+  backend::parallel_for("culm::geometry_contacts", nb, CULM_LAMBDA(Index blk) {
     using namespace math;
+    for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
+    const Index iend = min((blk + 1) * kSensorBlock, p.n);
+    for (Index i = blk * kSensorBlock; i < iend; ++i) {
     Vec3 F{0, 0, 0}, T{0, 0, 0};
     const Vec3 axis = p.axis(i);
     const double r = p.radius(i);
@@ -138,9 +144,8 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
       const double reach = r + p.hl(i);
       if (G.kind == 0) {
         if (dot(p.x(i) - G.point, G.dir) > reach) {
-          gv.shear((i * gv.n + g) * 2) = Vec3{0, 0, 0};
-          gv.shear((i * gv.n + g) * 2 + 1) = Vec3{0, 0, 0};
-          gv.force(i * gv.n + g) = Vec3{0, 0, 0};
+          gv.shear(i * gv.slots + G.slot) = Vec3{0, 0, 0};
+          gv.shear(i * gv.slots + G.slot + 1) = Vec3{0, 0, 0};
           continue;
         }
       } else {
@@ -148,8 +153,7 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
         const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
         const double lim = reach + G.radius;
         if (norm2(d - along * G.dir) > lim * lim) {
-          gv.shear((i * gv.n + g) * 2) = Vec3{0, 0, 0};
-          gv.force(i * gv.n + g) = Vec3{0, 0, 0};
+          gv.shear(i * gv.slots + G.slot) = Vec3{0, 0, 0};
           continue;
         }
       }
@@ -169,8 +173,9 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
         const ContactGeom cg = segment_contact(s.P, s.d, r, Q, (2.0 * G.half_length) * G.dir, G.radius);
         if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
       }
-      for (int m = 0; m < 2; ++m) {
-        const Index slot = (i * gv.n + g) * 2 + m;
+      const int nslots = G.kind == 0 ? 2 : 1;
+      for (int m = 0; m < nslots; ++m) {
+        const Index slot = i * gv.slots + G.slot + m;
         if (m >= count) { gv.shear(slot) = Vec3{0, 0, 0}; continue; }
         const Vec3 arm = pts[m] - p.x(i);
         const Vec3 vrel = (p.v(i) + cross(p.w(i), arm)) - G.velocity;
@@ -182,11 +187,12 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
         Fg += f;
         T += cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm(arm), p.w(i));
       }
-      gv.force(i * gv.n + g) = -Fg;
+      gv.force(blk * gv.n + g) -= Fg;
       F += Fg;
     }
     fgeo(i) = F;
     tgeo(i) = T;
+    }
   });
 }
 

@@ -62,14 +62,19 @@ struct GeomDesc {
   double radius = 0;   ///< roller radius
   double half_length = 0;  ///< roller half length
   Vec3 velocity;       ///< current velocity
+  int slot = 0;        ///< first history slot of this geometry (a plane has 2, a roller 1)
 };
 
 struct GeomView {
   int n = 0;
+  int slots = 0;       ///< history slots per particle (sum over the geometries)
   Span<GeomDesc> g;
-  Span<Vec3> shear;    ///< history per particle x geometry x 2 slots
-  Span<Vec3> force;    ///< force of particle i on geometry g: [i * n + g]
+  Span<Vec3> shear;    ///< tangential history: [i * slots + geometry slot + contact]
+  Span<Vec3> force;    ///< force of the particles of block b on geometry g: [b * n + g]
 };
+
+/// Particles per block of the geometry sensor sums (fixed, so sums do not depend on threads).
+constexpr Index kSensorBlock = 512;
 
 /// Contact parameters per (world, type_i, type_j), and the mass/inertia of geometry.
 struct TableView {

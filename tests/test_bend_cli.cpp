@@ -1,0 +1,117 @@
+// `culm bend` of both example decks end to end through the command line, at a coarse
+// setting (0.2 m/s, 2 ms settling, 3 mm stroke): the --json summary, its consistency with
+// curve.csv and with the step count the rig implies, and the files in --out.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "test_helpers.hpp"
+
+namespace {
+using culm::test::quote;
+using culm::test::run_culm;
+using culm::test::ScratchDir;
+
+/// The last non-empty line of the output (the --json summary).
+std::string last_line(const std::string& out) {
+  std::string s = out;
+  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+  const auto nl = s.rfind('\n');
+  return nl == std::string::npos ? s : s.substr(nl + 1);
+}
+
+/// A top-level number "key":value of a one-line JSON object; NaN when missing.
+double json_number(const std::string& json, const std::string& key) {
+  const std::string pat = "\"" + key + "\":";
+  const auto at = json.find(pat);
+  if (at == std::string::npos) return std::nan("");
+  const char* p = json.c_str() + at + pat.size();
+  char* end = nullptr;
+  const double v = std::strtod(p, &end);
+  return end == p ? std::nan("") : v;
+}
+
+struct Curve {
+  std::vector<double> w_mm, f_N;
+  std::string header;
+};
+Curve read_curve(const culm::test::fs::path& p) {
+  Curve c;
+  std::ifstream in(p);
+  std::getline(in, c.header);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream s(line);
+    double w, f;
+    char comma;
+    if (s >> w >> comma >> f) { c.w_mm.push_back(w); c.f_N.push_back(f); }
+  }
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("culm bend of examples/internode.toml and examples/node.toml through the CLI (coarse: 0.2 m/s, "
+          "3 mm stroke): JSON summary, curve.csv, result.h5/.xdmf; F_max_N = max of the 0.1 mm moving average "
+          "of curve.csv (1e-6), steps = settle + (gap + stroke)/v over dt (2 %)",
+          "[bend][cli]") {
+  const double speed = 0.2, settle = 0.002, stroke = 0.003, gap = 1e-4;
+  for (const std::string ex : {"internode", "node"}) {
+    ScratchDir dir("bend_cli_" + ex);
+    const auto out = dir.path / "out";
+    const std::string deck = std::string(CULM_SOURCE_DIR) + "/examples/" + ex + ".toml";
+    const auto r = run_culm("bend " + quote(deck) + " --set bending.speed=0.2 --set bending.settle_time=0.002" +
+                            " --set bending.stroke=0.003 --out " + quote(out.string()) + " --json --quiet");
+    INFO(ex << ": " << r.output);
+    REQUIRE(r.exit_code == 0);
+    const std::string j = last_line(r.output);
+    REQUIRE(j.front() == '{');
+    for (const char* key : {"F_max_N", "deflection_at_max_mm", "elements", "bonds", "bonds_broken", "steps", "wall_s",
+                            "element_steps_per_s"})
+      CHECK(std::isfinite(json_number(j, key)));
+    const bool node = ex == "node";
+    CHECK(json_number(j, "elements") == (node ? 133 : 132));
+    CHECK(json_number(j, "bonds") == (node ? 264 : 252));
+    CHECK(json_number(j, "bonds_broken") == 0);
+    CHECK(j.find("\"sample\":\"" + ex + "\"") != std::string::npos);
+    // the summary's throughput is elements x steps / wall time
+    const double steps = json_number(j, "steps"), wall = json_number(j, "wall_s"), dt = json_number(j, "dt");
+    CHECK(wall > 0);
+    CHECK(json_number(j, "element_steps_per_s") == Approx(json_number(j, "elements") * steps / wall).epsilon(1e-6));
+    // settling, the gap and the stroke at constant speed (first contact after ~0.1 mm)
+    CHECK(steps == Approx((settle + (gap + stroke) / speed) / dt).epsilon(0.02));
+    // files in --out
+    for (const char* f : {"result.h5", "result.xdmf", "curve.csv"}) {
+      INFO(f);
+      CHECK(culm::test::fs::exists(out / f));
+      CHECK(culm::test::fs::file_size(out / f) > 0);
+    }
+    // curve.csv: deflection in mm every 0.01 mm up to the stroke; F_B is the maximum of its
+    // centred moving average over 0.1 mm (11 samples) (SPEC 6 step 5)
+    const Curve c = read_curve(out / "curve.csv");
+    CHECK(c.header == "deflection_mm,force_N");
+    REQUIRE(c.w_mm.size() > 250);
+    CHECK(c.w_mm.back() == Approx(stroke * 1e3).margin(0.02));
+    CHECK(c.w_mm[1] - c.w_mm[0] == Approx(0.01).epsilon(0.02));
+    double fmax = 0, wmax = 0;
+    const int n = static_cast<int>(c.f_N.size());
+    for (int k = 0; k < n; ++k) {
+      if (c.w_mm[k] > stroke * 1e3 * (1 + 1e-9)) continue;  // F_B is taken over 0 <= w <= stroke
+      const int a = std::max(0, k - 5), b = std::min(n - 1, k + 5);
+      double s = 0;
+      for (int m = a; m <= b; ++m) s += c.f_N[m];
+      if (s / (b - a + 1) > fmax) { fmax = s / (b - a + 1); wmax = c.w_mm[k]; }
+    }
+    CHECK(json_number(j, "F_max_N") == Approx(fmax).epsilon(1e-6));
+    CHECK(json_number(j, "deflection_at_max_mm") == Approx(wmax).margin(1e-9));
+    // elastic range: still rising at the end of the 3 mm stroke, about 12-13 N/mm (test_bend.cpp)
+    CHECK(json_number(j, "deflection_at_max_mm") > 2.8);
+    CHECK(json_number(j, "F_max_N") > 30);
+    CHECK(json_number(j, "F_max_N") < 45);
+  }
+}
