@@ -66,13 +66,23 @@ void build_bend(Deck& deck, Simulation& sim, BendSetup& setup, long seed_overrid
                     std::to_string(setup.rings * L) + " m)");
   for (const RingSpec& r : sample_rings(setup.rings, setup.node_index, L, setup.phi0))
     add_ring(sim, setup.geometry, r);
-  // sample extent in z
-  double zlo = 1e300, zhi = -1e300;
-  for (Index k = 0; k < sim.particles.size(); ++k) {
-    zlo = std::min(zlo, sim.particles.x[k].z - sim.particles.radius[k]);
-    zhi = std::max(zhi, sim.particles.x[k].z + sim.particles.radius[k]);
-  }
   const BendingRig& r = setup.rig;
+  // Roller heights from the elements at each roller (a roller is a cylinder along y, an
+  // element a capsule along x): a support touches the element reaching lowest there, a
+  // loading roller starts `gap` above the highest. Not the extent of the whole sample: in a
+  // node sample the node ring (7.69 mm) stands out of the internode rings (7.49 mm) under
+  // the rollers, and the sample would hang 0.1 mm above the supports.
+  auto roller_z = [&](double xr, bool above) {
+    double zc = above ? -1e300 : 1e300;
+    for (Index k = 0; k < sim.particles.size(); ++k) {
+      const double reach = r.roller_radius + sim.particles.radius[k];
+      const double dx = std::max(0.0, std::fabs(sim.particles.x[k].x - xr) - sim.particles.hl[k]);
+      if (dx >= reach) continue;
+      const double dz = std::sqrt(reach * reach - dx * dx);
+      zc = above ? std::max(zc, sim.particles.x[k].z + dz) : std::min(zc, sim.particles.x[k].z - dz);
+    }
+    return zc;
+  };
   auto roller = [&](const char* name, double x, double z, bool loading) {
     Geometry g;
     g.kind = Geometry::Roller;
@@ -88,10 +98,10 @@ void build_bend(Deck& deck, Simulation& sim, BendSetup& setup, long seed_overrid
     }
     sim.geometries.push_back(g);
   };
-  roller("support_left", -0.5 * r.support_span, zlo - r.roller_radius, false);
-  roller("support_right", 0.5 * r.support_span, zlo - r.roller_radius, false);
-  roller("load_left", -0.5 * r.loading_span, zhi + r.gap + r.roller_radius, true);
-  roller("load_right", 0.5 * r.loading_span, zhi + r.gap + r.roller_radius, true);
+  roller("support_left", -0.5 * r.support_span, roller_z(-0.5 * r.support_span, false), false);
+  roller("support_right", 0.5 * r.support_span, roller_z(0.5 * r.support_span, false), false);
+  roller("load_left", -0.5 * r.loading_span, roller_z(-0.5 * r.loading_span, true) + r.gap, true);
+  roller("load_right", 0.5 * r.loading_span, roller_z(0.5 * r.loading_span, true) + r.gap, true);
   finish_physics(deck, sim, setup.physics);
 }
 

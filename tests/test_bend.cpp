@@ -14,6 +14,7 @@
 
 #include "core/bend.hpp"
 #include "core/deck.hpp"
+#include "test_helpers.hpp"
 
 namespace {
 using culm::BendResult;
@@ -254,9 +255,41 @@ TEST_CASE("beam model of the test itself: the discrete interface sum equals the 
   CHECK(m2.EI() == Approx(m.EI()).epsilon(1e-12));
 }
 
+TEST_CASE("bending rig placement (SPEC 6 step 2): supports touch the lowest element at their position "
+          "(gap 0 within 1 nm), loading rollers start 0.1 mm above the nearest element, for both examples "
+          "(the node sample's larger node ring is not under a roller)",
+          "[bend]") {
+  for (const std::string ex : {"internode", "node"}) {
+    Deck deck = Deck::load(kExamples + ex + ".toml");
+    culm::Simulation sim;
+    culm::BendSetup setup;
+    culm::build_bend(deck, sim, setup);
+    REQUIRE(sim.geometries.size() == 4);
+    const auto& P = sim.particles;
+    for (int g = 0; g < 4; ++g) {
+      const culm::Geometry& G = sim.geometries[g];
+      INFO(ex << ": " << G.name);
+      CHECK(G.kind == culm::Geometry::Roller);
+      // roller axis along y through (x_r, z_r): exact segment distance to every element
+      // (test helper, independent of the solver's capsule kernel)
+      const culm::math::Vec3 R0 = G.origin - 0.5 * G.length * G.dir, Rd = G.length * G.dir;
+      double gap = 1e9;
+      for (culm::Index k = 0; k < P.size(); ++k) {
+        const culm::math::Vec3 ax = culm::math::rotate(P.q[k], culm::math::Vec3{0, 0, 1});
+        const double d = culm::test::segment_distance_exact(P.x[k] - P.hl[k] * ax, 2 * P.hl[k] * ax, R0, Rd);
+        gap = std::min(gap, d - P.radius[k] - G.radius);
+      }
+      const bool loading = g >= 2;
+      CHECK(gap == Approx(loading ? 1e-4 : 0.0).margin(1e-9));
+      CHECK(G.origin.x == Approx((g % 2 ? 0.5 : -0.5) * (loading ? setup.rig.loading_span : setup.rig.support_span)));
+      CHECK(G.origin.z * (loading ? 1 : -1) > 0);  // above / below the sample
+    }
+  }
+}
+
 TEST_CASE("elastic regime: initial slope of F(w) of the internode sample against four-point beam theory "
           "for the bond-layout section (bond bending + tip Hertz + ring-bond shear + roller indentation), "
-          "within 10 %, at S_t = 6e10 and 5e11 N/m^3; quasi-static (v/2 within 2 %)",
+          "within 10 %, at S_t = 6e10 and 5e11 N/m^3 - quasi-static (v/2 within 2 %)",
           "[bend][slow]") {
   // phi0 = 0: one element on top and one at the bottom, strengths out of reach
   const std::vector<std::string> base = unbreakable() + std::vector<std::string>{"sample.rotation=fixed", "sample.phi0_deg=0"};
@@ -321,7 +354,7 @@ TEST_CASE("quasi-static loading: the force at the end of a 2.5 mm stroke (F_B of
 
 TEST_CASE("failure: node sample with sigma_max,I-N at its low level 2e7 Pa breaks through at the "
           "internode-node interface (pieces > 1, only the 12 I-N bonds of one interface, half of them on the tension "
-          "side, abrupt drop); the break force scales with the strength (1e7 Pa: half the force, within 10 %)",
+          "side, abrupt drop) - the break force scales with the strength (1e7 Pa: half the force, within 10 %)",
           "[bend][slow]") {
   struct Run {
     double sigma, stroke;
@@ -359,7 +392,7 @@ TEST_CASE("failure: node sample with sigma_max,I-N at its low level 2e7 Pa break
 }
 
 TEST_CASE("failure: node sample at sigma_max,I-N = 5e7 Pa (half the example's 1e8): no bond breaks, one piece "
-          "over the full 12 mm stroke (the break-through strength lies below: 4.3e7-4.5e7 Pa at 0.2 m/s)",
+          "over the full 12 mm stroke (the break-through strength lies below: 4.3e7-4.4e7 Pa at 0.2 m/s)",
           "[bend][slow]") {
   const BendResult r = bend("node", coarse(0.2, 12e-3) + std::vector<std::string>{"bonds.internode-node.normal_strength=5e7"});
   std::printf("[bend failure] node, sigma_I-N = 5e7 Pa at 0.2 m/s: F_B %.1f N at %.2f mm, %lld bonds broken, %d force "

@@ -57,7 +57,7 @@ Curve read_curve(const culm::test::fs::path& p) {
 }  // namespace
 
 TEST_CASE("culm bend of examples/internode.toml and examples/node.toml through the CLI (coarse: 0.2 m/s, "
-          "3 mm stroke): JSON summary, curve.csv, result.h5/.xdmf; F_max_N = max of the 0.1 mm moving average "
+          "3 mm stroke): JSON summary, curve.csv, result.h5/.xdmf - F_max_N = max of the 0.1 mm moving average "
           "of curve.csv (1e-6), steps = settle + (gap + stroke)/v over dt (2 %)",
           "[bend][cli]") {
   const double speed = 0.2, settle = 0.002, stroke = 0.003, gap = 1e-4;

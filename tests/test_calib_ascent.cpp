@@ -133,7 +133,7 @@ TEST_CASE("Paper Table 7: every parameter row (rel 1e-12), chosen row 8, 3-run m
   CHECK(s.calls[5][0].replicate == 2);
 }
 
-TEST_CASE("Paper Table 9: every parameter row (rel 1e-12; row 10 BDS = 1.4625), chosen row 10, 147.80 N (1.89 %)",
+TEST_CASE("Paper Table 9: every parameter row (rel 1e-12, row 10 BDS = 1.4625), chosen row 10, 147.80 N (1.89 %)",
           "[calib][ascent][paper]") {
   Synthetic s{table9_factors, 150.64, 0.63, 400, {1, -1, -2.52}, {}};
   const AscentResult r = steepest_ascent(table9_factors, 150.64, s.evaluator());
@@ -148,7 +148,7 @@ TEST_CASE("Paper Table 9: every parameter row (rel 1e-12; row 10 BDS = 1.4625), 
   for (int i = 5; i < 10; ++i) CHECK(r.rows[i].mean < 150.64);
 }
 
-TEST_CASE("Fine points evaluated ahead (fine_batch 3) give the same Table 7 rows; runs past the stop are discarded",
+TEST_CASE("Fine points evaluated ahead (fine_batch 3) give the same Table 7 rows, runs past the stop are discarded",
           "[calib][ascent]") {
   Synthetic s{table7_factors, 134.45, 0.58, 400, {1, -1, 2.25}, {}};
   AscentOptions o;
@@ -224,7 +224,7 @@ TEST_CASE("Fallback: the fine phase is capped at m = 10 and the closest point is
   CHECK_THAT(r.status, Catch::StartsWith("capped") && Catch::Contains("cap m = 10"));
 }
 
-TEST_CASE("Failed runs: a NaN replicate is left out of the mean; an all-failed point does not reach the target",
+TEST_CASE("Failed runs: a NaN replicate is left out of the mean, an all-failed point does not reach the target",
           "[calib][ascent]") {
   Synthetic s{table7_factors, 134.45, 0.58, 400, {1, -1, 2.25}, {}};
   auto base = s.evaluator();

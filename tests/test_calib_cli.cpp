@@ -337,7 +337,7 @@ TEST_CASE("culm calibrate: two stages, the second starts from the first's result
   fs::remove_all(dir);
 }
 
-TEST_CASE("culm doe: failing runs are recorded; a killed sweep resumes without redoing finished runs", "[calib_cli]") {
+TEST_CASE("culm doe: failing runs are recorded, a killed sweep resumes without redoing finished runs", "[calib_cli]") {
   const fs::path dir = fresh_dir("doe");
   // 2 x 2 full factorial; the runs with max_speed at its low level fail (exploding velocity)
   write(dir / "doe.toml", base_line("internode.toml") + kCoarse +

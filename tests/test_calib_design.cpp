@@ -168,7 +168,7 @@ TEST_CASE("Full factorials 2^2, 2^3, 2^4: orthogonal, balanced, standard order, 
   CHECK_THROWS_AS(plackett_burman(28), std::invalid_argument);
 }
 
-TEST_CASE("Coded levels map to physical values; factors on columns 1..k, rest dummies", "[calib][design]") {
+TEST_CASE("Coded levels map to physical values, factors on columns 1..k, rest dummies", "[calib][design]") {
   const Factor bds{"bonds.ii.bds", 0.9, 1.8};
   CHECK(level_value(bds, -1) == 0.9);
   CHECK(level_value(bds, 1) == 1.8);

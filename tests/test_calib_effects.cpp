@@ -31,7 +31,7 @@ std::vector<std::string> names(int k) {
 
 }  // namespace
 
-TEST_CASE("Effects of a linear response are its coefficients (abs 1e-12); V_Ges = sum E_j^2 (rel 1e-12)",
+TEST_CASE("Effects of a linear response are its coefficients (abs 1e-12), V_Ges = sum E_j^2 (rel 1e-12)",
           "[calib][effects]") {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-50, 50);

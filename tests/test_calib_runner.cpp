@@ -118,7 +118,7 @@ std::map<std::string, int> count_marks(const fs::path& file, const std::string& 
 
 }  // namespace
 
-TEST_CASE("Runner returns results in job order; exceptions become 'failed' records and the sweep goes on",
+TEST_CASE("Runner returns results in job order, exceptions become 'failed' records and the sweep goes on",
           "[calib][runner]") {
   const fs::path dir = fresh_dir("order");
   std::vector<Job> jobs;
@@ -219,7 +219,7 @@ TEST_CASE("Journal records round-trip bit-exactly through JSON (escapes, UTF-8, 
   CHECK_THROWS_AS(parse_journal_line(R"({"key":"k","status":"ok"} x)"), std::runtime_error);
 }
 
-TEST_CASE("A journal cut off mid-record: the partial last line is ignored and repaired; a bad middle line is an error",
+TEST_CASE("A journal cut off mid-record: the partial last line is ignored and repaired, a bad middle line is an error",
           "[calib][runner]") {
   const fs::path dir = fresh_dir("cut");
   const fs::path j = dir / "journal.jsonl";

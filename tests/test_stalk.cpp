@@ -167,7 +167,7 @@ TEST_CASE("stalk sample geometry: 132 / 133 elements, R_c = r / sin 15 deg, oute
 }
 
 TEST_CASE("stalk element masses = rho pi r^2 (L - 2r/3) with Table 2's densities, L = 10 mm tip to tip "
-          "(relative 1e-9; SPEC 1.2 values within 0.1 %)",
+          "(relative 1e-9 - SPEC 1.2 values within 0.1 %)",
           "[stalk]") {
   Simulation sim;
   stalk_tables(sim);
@@ -196,7 +196,7 @@ TEST_CASE("stalk element masses = rho pi r^2 (L - 2r/3) with Table 2's densities
   CHECK(132 * mA == Approx(1.231e-3).epsilon(1e-3));
 }
 
-TEST_CASE("stalk bond topology: 252 I-I bonds without node; 216 I-I, 24 I-N, 24 N-N with node; pair by pair "
+TEST_CASE("stalk bond topology: 252 I-I bonds without node - 216 I-I, 24 I-N, 24 N-N with node - pair by pair "
           "as the ring layout implies, the same for contact-radius factors 1.05, 1.1 and 1.35 (SPEC 3.5)",
           "[stalk]") {
   for (const bool node : {false, true}) {
@@ -231,7 +231,7 @@ TEST_CASE("stalk bond topology: 252 I-I bonds without node; 216 I-I, 24 I-N, 24 
 
 TEST_CASE("stalk bond topology margin: I-I and N-N bonded pairs touch, I-N tip pairs have gap / (r_i + r_j) = 1.2e-3, "
           "the nearest non-bonded pairs "
-          "(diagonal neighbours, centre vs internode) have gap / (r_i + r_j) in (0.40, 0.42); f_c = 1.45 adds bonds",
+          "(diagonal neighbours, centre vs internode) have gap / (r_i + r_j) in (0.40, 0.42) - f_c = 1.45 adds bonds",
           "[stalk]") {
   Simulation sim;
   stalk_tables(sim);
@@ -265,7 +265,7 @@ TEST_CASE("stalk bond topology margin: I-I and N-N bonded pairs touch, I-N tip p
 }
 
 TEST_CASE("whole stalk pattern (stalk_rings, period 16: 15 hollow rings then 1 filled): 250 rings = "
-          "2.5 m with 15 nodes, 3015 elements; bonds as the layout implies",
+          "2.5 m with 15 nodes, 3015 elements - bonds as the layout implies",
           "[stalk]") {
   const Vec3 origin{0.01, -0.02, 0.3};
   const Vec3 axis = culm::math::unit(Vec3{1, 1, 0.5});  // any direction
@@ -302,8 +302,8 @@ TEST_CASE("whole stalk pattern (stalk_rings, period 16: 15 hollow rings then 1 f
   CHECK(sim_bonds(sim) == expect);
 }
 
-TEST_CASE("random ring rotation (A20): seeds give different phi0 in [0, 30) deg, the built angle is phi0, "
-          "the bond counts do not change; rotation = fixed uses phi0_deg",
+TEST_CASE("random ring rotation (A20): seeds give different phi0 from 0 to 30 deg, the built angle is phi0, "
+          "the bond counts do not change - rotation = fixed uses phi0_deg",
           "[stalk]") {
   const std::string src = CULM_SOURCE_DIR;
   for (const std::string sample : {"internode", "node"}) {
