@@ -117,7 +117,8 @@ TEST_CASE("determinism through the CLI: culm run examples/settle.toml --threads 
   REQUIRE(r2.exit_code == 0);
   output::ResultFile f1(dir.path / "t1" / "result.h5"), f2(dir.path / "t2" / "result.h5");
   CHECK(f1.int_attribute("threads") == 1);
-  CHECK(f2.int_attribute("threads") == 2);
+  // only the OpenMP backend runs threads; Debian's Kokkos has the Serial space alone
+  CHECK(f2.int_attribute("threads") == (CULM_BACKEND_ID == CULM_BACKEND_OPENMP ? 2 : 1));
   const auto frames = f1.frame_names();
   REQUIRE(frames == f2.frame_names());
   REQUIRE(frames.size() >= 5);
