@@ -1,5 +1,7 @@
 #include "calib/report.hpp"
 
+#include "core/json.hpp"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -34,25 +36,8 @@ std::string toml_key(const std::string& k) {
 }
 
 std::string toml_string(const std::string& s) {
-  std::string o = "\"";
-  for (unsigned char c : s) {
-    switch (c) {
-      case '"': o += "\\\""; break;
-      case '\\': o += "\\\\"; break;
-      case '\n': o += "\\n"; break;
-      case '\t': o += "\\t"; break;
-      case '\r': o += "\\r"; break;
-      default:
-        if (c < 0x20) {
-          char b[8];
-          std::snprintf(b, sizeof b, "\\u%04x", c);
-          o += b;
-        } else {
-          o += static_cast<char>(c);
-        }
-    }
-  }
-  return o + "\"";
+  // a TOML basic string escapes exactly as a JSON string does
+  return Json::quote(s);
 }
 
 std::string toml_float(double v) {
