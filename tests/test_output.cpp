@@ -176,7 +176,7 @@ void check_with_paraview(const fs::path& dir, std::size_t n, std::size_t b, int 
     const fs::path render_log = dir / "pv_render.log";
     // Xvfb now and then refuses ParaView's connection ("bad X server connection"): retry.
     int render_rc = -1;
-    for (int attempt = 0; attempt < 3 && render_rc != 0; ++attempt)
+    for (int attempt = 0; attempt < 6 && render_rc != 0; ++attempt)
       render_rc = run_shell(render_cmd + " > \"" + render_log.string() + "\" 2>&1");
     INFO(render_cmd << "\n" << slurp(render_log));
     REQUIRE(render_rc == 0);
