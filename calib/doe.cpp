@@ -30,14 +30,6 @@ constexpr double nan_v = std::numeric_limits<double>::quiet_NaN();
 
 std::string full_key(const Section& s, const std::string& key) { return s.path().empty() ? key : s.path() + "." + key; }
 
-std::string show(const Toml& v) {
-  std::ostringstream os;
-  os << v;
-  std::string s = os.str();
-  if (s.size() > 60) s = s.substr(0, 57) + "...";
-  return s;
-}
-
 // A copy without the source location, so errors in a bending deck are not located in
 // the sweep deck that supplied the value.
 Toml fresh(const Toml& v) {

@@ -149,6 +149,12 @@ int main(int argc, char** argv) {
                   static_cast<long long>(r.bonds), static_cast<long long>(r.broken_tension + r.broken_shear),
                   static_cast<long long>(r.broken_tension), static_cast<long long>(r.broken_shear), r.pieces,
                   r.pieces == 1 ? "" : "s");
+      if (!r.utilisation.empty()) {
+        std::printf("peak bond stress / strength:");
+        for (const auto& kv : r.utilisation)
+          std::printf(" %s %.2f tension, %.2f shear;", kv.first.c_str(), kv.second.tension, kv.second.shear);
+        std::printf("\n");
+      }
       std::printf("%lld steps of %.3g s in %.1f s: %.3g element-steps/s\n", static_cast<long long>(r.steps), r.dt,
                   r.wall_s, r.element_steps_per_s);
       if (!r.result.empty()) std::printf("wrote %s, curve.csv\n", r.result.string().c_str());

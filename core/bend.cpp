@@ -122,6 +122,36 @@ void smooth_and_max(const std::vector<double>& w, const std::vector<double>& f, 
 }
 
 namespace {
+/// Largest sigma/sigma_max and tau/tau_max per bond type index, merged into `peak`.
+void peak_utilisation(Simulation& sim, std::vector<BondUtilisation>& peak) {
+  sim.bonds.state.to_host();
+  const int T = sim.tables.ntypes();
+  peak.resize(static_cast<std::size_t>(T) * T);
+  sim.bonds.status.to_host();
+  for (Index k = 0; k < sim.bonds.size(); ++k) {
+    BondUtilisation& u = peak[static_cast<std::size_t>(sim.bonds.type[k])];
+    if (sim.bonds.status[k] == kernels::kBondBrokenTension) { u.tension = std::max(u.tension, 1.0); continue; }
+    if (sim.bonds.status[k] == kernels::kBondBrokenShear) { u.shear = std::max(u.shear, 1.0); continue; }
+    const kernels::BondParams& p = sim.bonds.params[k];
+    double sigma = 0, tau = 0;
+    kernels::BondV2Law::stresses(p, sim.bonds.state[k], sigma, tau);
+    u.tension = std::max(u.tension, sigma / p.sigma_max);
+    u.shear = std::max(u.shear, tau / p.tau_max);
+  }
+}
+
+std::map<std::string, BondUtilisation> by_pair_name(Simulation& sim, std::vector<BondUtilisation> peak) {
+  const auto names = type_names(sim);
+  const int T = sim.tables.ntypes();
+  peak.resize(static_cast<std::size_t>(T) * T);
+  std::vector<char> present(peak.size(), 0);
+  for (Index k = 0; k < sim.bonds.size(); ++k) present[static_cast<std::size_t>(sim.bonds.type[k])] = 1;
+  std::map<std::string, BondUtilisation> out;
+  for (std::size_t t = 0; t < peak.size(); ++t)
+    if (present[t]) out[names[t / T] + "-" + names[t % T]] = peak[t];
+  return out;
+}
+
 int count_pieces(Simulation& sim) {
   const Index n = sim.particles.size();
   std::vector<Index> parent(static_cast<std::size_t>(n));
@@ -138,6 +168,13 @@ int count_pieces(Simulation& sim) {
   return pieces;
 }
 }  // namespace
+
+std::map<std::string, BondUtilisation> bond_utilisation(Simulation& sim) {
+  sim.bonds.to_host();
+  std::vector<BondUtilisation> peak;
+  peak_utilisation(sim, peak);
+  return by_pair_name(sim, peak);
+}
 
 BendResult run_bend(Deck& deck, const RunOptions& opt) {
   Simulation sim;
@@ -177,6 +214,8 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   // middle sags below by up to the stroke, and not after the run, when a broken sample has
   // fallen apart.
   std::vector<unsigned char> seen(static_cast<std::size_t>(sim.bonds.size()), 0);
+  sim.bonds.to_host();  // parameters and types, for the utilisation at each curve sample
+  std::vector<BondUtilisation> peak;
   auto note_breaks = [&]() {
     sim.bonds.status.to_host();
     bool fresh = false;
@@ -212,6 +251,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
           fsum = 0;
           fcount = 0;
           note_breaks();
+          peak_utilisation(sim, peak);
           if (travel - contact_travel >= rig.stroke - 1e-12) break;
         }
       } else if (travel > rig.gap + 5e-3) {
@@ -248,6 +288,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
     }
   }
   res.pieces = count_pieces(sim);
+  res.utilisation = by_pair_name(sim, peak);
   const int window = static_cast<int>(std::llround(rig.smoothing / rig.sample_spacing)) + 1;
   smooth_and_max(res.deflection, res.force, window, rig.stroke, res.force_smoothed, res.F_max_N, res.deflection_at_max_mm);
   res.deflection_at_max_mm *= 1e3;
@@ -286,7 +327,13 @@ Json bend_json(const BendResult& r) {
       .num("bonds_broken_shear", r.broken_shear).num("bonds_broken_tension_side", r.broken_tension_side);
   Json bp;
   for (const auto& kv : r.broken_by_pair) bp.num(kv.first, kv.second);
-  j.obj("bonds_broken_by_pair", bp).num("force_drops", r.force_drops).num("pieces", r.pieces)
+  Json bu;
+  for (const auto& kv : r.utilisation) {
+    Json u;
+    u.num("tension", kv.second.tension).num("shear", kv.second.shear);
+    bu.obj(kv.first, u);
+  }
+  j.obj("bonds_broken_by_pair", bp).obj("bond_utilisation", bu).num("force_drops", r.force_drops).num("pieces", r.pieces)
       .num("phi0_deg", r.phi0_deg).num("steps", r.steps).num("dt", r.dt).num("wall_s", r.wall_s)
       .num("element_steps_per_s", r.element_steps_per_s).num("bytes", static_cast<double>(r.bytes))
       .str("result", r.result.string());

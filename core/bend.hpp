@@ -27,6 +27,16 @@ struct BendingRig {
   double sample_spacing = 1e-5;  ///< curve sampling (m of travel)
 };
 
+/// How close the bonds of one type pair came to failure: the largest sigma/sigma_max (Eq. 8)
+/// and tau/tau_max (Eq. 9) of any of its intact bonds; a broken bond counts as 1 in the
+/// channel that broke it.
+struct BondUtilisation {
+  double tension = 0, shear = 0;
+};
+
+/// The current utilisation of every bond type pair present, by name ("internode-node").
+std::map<std::string, BondUtilisation> bond_utilisation(Simulation& sim);
+
 struct BendResult {
   double F_max_N = 0;             ///< F_B: maximum of the smoothed force (SPEC 6 step 5)
   double F_max_raw_N = 0;         ///< maximum of the sampled force
@@ -39,6 +49,7 @@ struct BendResult {
   Index broken_tension_side = 0;   ///< broken bonds below the local sample axis (mean z of the elements within 0.75 L in x)
   int force_drops = 0;             ///< abrupt drops: > 5 % (and > 1 N) within 0.1 mm of travel, from >= 10 % of the maximum
   int pieces = 1;                  ///< connected pieces of the intact bond graph
+  std::map<std::string, BondUtilisation> utilisation;  ///< peak over the curve samples, by pair
   std::int64_t steps = 0;
   double dt = 0, wall_s = 0, element_steps_per_s = 0;
   std::size_t bytes = 0;          ///< solver memory: stores, lists, history, buffers

@@ -150,7 +150,6 @@ const Toml* Section::get(const std::string& key) const {
 
 bool Section::has(const std::string& key) const { return get(key) != nullptr; }
 
-namespace {
 std::string show(const Toml& v) {
   std::ostringstream os;
   os << v;
@@ -158,7 +157,6 @@ std::string show(const Toml& v) {
   if (s.size() > 60) s = s.substr(0, 57) + "...";
   return s;
 }
-}  // namespace
 
 double Section::number(const std::string& key, Range r) {
   used_.push_back(key);

@@ -18,6 +18,9 @@ namespace culm {
 
 using Toml = toml::basic_value<toml::discard_comments, std::map, std::vector>;
 
+/// A TOML value as written in a deck, cut to 60 characters, for error messages.
+std::string show(const Toml& v);
+
 /// Bad input: the message names file, line, key and what was expected.
 struct DeckError : std::runtime_error {
   using std::runtime_error::runtime_error;

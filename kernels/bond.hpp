@@ -51,6 +51,15 @@ struct BondLoads {
 };
 
 struct BondV2Law {
+  /// Peripheral stresses of a bond's stored loads: Eq. 8 sigma = F_n/A + |M_t| R_B / I
+  /// (tensile F_n positive) and Eq. 9 tau = |F_t|/A + |M_n| R_B / J.
+  CULM_INLINE static void stresses(const BondParams& p, const BondState& s, double& sigma, double& tau) {
+    using namespace math;
+    const double A = p.A(), I = p.I(), J = p.J();
+    sigma = s.fn / A + norm(s.mt) * p.RB / I;
+    tau = norm(s.ft) / A + fabs(s.mn) * p.RB / J;
+  }
+
   /// Advance one intact bond by dt. Returns the new status (kBondIntact if it holds).
   /// On failure the loads are zero and the state is left as it was at failure.
   CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
@@ -90,8 +99,7 @@ struct BondV2Law {
     s.mn += -p.St * J * wn * dt;
     s.mt += (-p.Sn * I * dt) * wt;
 
-    sigma = s.fn / A + norm(s.mt) * p.RB / I;
-    tau = norm(s.ft) / A + fabs(s.mn) * p.RB / J;
+    stresses(p, s, sigma, tau);
     if (sigma > p.sigma_max) return kBondBrokenTension;
     if (tau > p.tau_max) return kBondBrokenShear;
 

@@ -21,3 +21,7 @@ if(CULM_REFERENCE_BINARY)
        '${CULM_REFERENCE_BINARY}' bend '${CMAKE_SOURCE_DIR}/examples/node.toml' --quiet --out $d/ref --set bending.speed=0.2 --set bending.settle_time=0.002 --set bending.stroke=0.002 >/dev/null; \
        /usr/bin/python3 '${CMAKE_SOURCE_DIR}/tools/compare_results.py' $d/this/result.h5 $d/ref/result.h5 --rtol 1e-12; rm -rf $d")
 endif()
+
+# tools/plot_curves.py marks F_B (the smoothed maximum), checked on a curve with a spike
+add_test(NAME tools_plot_curves_marks_F_B
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/plot_check.py ${CMAKE_SOURCE_DIR}/tools/plot_curves.py)

@@ -385,6 +385,7 @@ TEST_CASE("failure: node sample with sigma_max,I-N at its low level 2e7 Pa break
     // F_B is reached before the end of the stroke; the sample then falls through (F -> 0)
     CHECK(r.deflection_at_max_mm < x.stroke * 1e3 - 0.2);
     CHECK(r.force.back() < 0.1 * r.F_max_N);
+    CHECK(r.utilisation.at("internode-node").tension == 1.0);  // broken in tension
   }
   // in the elastic range the bond stress (Eq. 8) is proportional to the bending moment, so
   // the force at break is proportional to sigma_max
@@ -403,6 +404,11 @@ TEST_CASE("failure: node sample at sigma_max,I-N = 5e7 Pa (half the example's 1e
   CHECK(r.pieces == 1);
   CHECK(r.force_drops == 0);
   CHECK(r.deflection.back() == Approx(12e-3).margin(0.02e-3));
+  // the most loaded I-N bond came within the ratio of the break-through strength to 5e7 Pa
+  const double u = r.utilisation.at("internode-node").tension;
+  std::printf("[bend failure] node, sigma_I-N = 5e7 Pa: peak I-N sigma/sigma_max %.3f\n", u);
+  CHECK(u < 1.0);
+  CHECK(u > 0.8);
 }
 
 TEST_CASE("failure: internode sample with the example parameters: no bond breaks, no abrupt force drop, "
@@ -417,4 +423,10 @@ TEST_CASE("failure: internode sample with the example parameters: no bond breaks
   CHECK(r.force_drops == 0);
   CHECK(r.pieces == 1);
   CHECK(r.deflection.back() == Approx(12e-3).margin(0.02e-3));
+  REQUIRE(r.utilisation.size() == 1);  // one bond pair type in the internode sample
+  const culm::BondUtilisation u = r.utilisation.at("internode-internode");
+  std::printf("[bend failure] internode example: peak I-I sigma/sigma_max %.3f, tau/tau_max %.3f\n", u.tension, u.shear);
+  CHECK(u.tension < 1.0);
+  CHECK(u.shear < 1.0);
+  CHECK(u.tension > 0.05);  // the bonds carry the bending
 }

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "bond_helpers.hpp"
+#include "core/bend.hpp"
 #include "core/stalk.hpp"
 
 using namespace bondtest;
@@ -224,15 +225,20 @@ TEST_CASE("tensile ramp breaks the bond at sigma_max (Eq. 8), within one step's 
   const double dsig = sigma_max / 1000.3;
   const double u = dsig / (Sn * sim.dt());
   set_motion(sim, 1, u * n, Vec3{});
-  double last = 0;
+  double last = 0, used = 0;
   int broke = -1;
   for (int s = 1; s <= 2000 && broke < 0; ++s) {
     sim.step();
     sim.bonds.to_host();
     if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
     last = sim.bonds.state[0].fn / e.A;
+    used = culm::bond_utilisation(sim).at("m0-m0").tension;
   }
   REQUIRE(broke > 0);
+  // the reported utilisation is sigma / sigma_max of Eq. 8; a bond broken in tension counts as 1
+  CHECK(used == Approx(last / sigma_max).epsilon(1e-12));
+  CHECK(culm::bond_utilisation(sim).at("m0-m0").tension == 1.0);
+  CHECK(culm::bond_utilisation(sim).at("m0-m0").shear < 1e-6);
   CHECK(sim.bonds.status[0] == K::kBondBrokenTension);
   CHECK(last <= sigma_max);
   CHECK(last + dsig * (1 + 1e-9) > sigma_max);

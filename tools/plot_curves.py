@@ -7,8 +7,9 @@ Usage:
 INPUT is a run directory (uses DIR/result.h5, else DIR/curve.csv), a result.h5 file
 (reads /curve/deflection in m and /curve/force in N) or a curve.csv file (columns
 deflection_mm,force_N). Give one --label per input, in order, to name the legend entries;
-otherwise each curve is named after its run directory (or file name). The maximum force
-of each curve is marked and its value written in the legend.
+otherwise each curve is named after its run directory (or file name). Each curve's F_B is
+marked and written in the legend: the maximum of the centred moving average over
+--smoothing mm of travel (default 0.1 mm, as `culm bend`; 0 marks the raw maximum).
 
 Run with Debian's /usr/bin/python3, which has python3-h5py and python3-matplotlib.
 """
@@ -71,6 +72,22 @@ def read_curve(path):
     return read_h5(path)
 
 
+def f_b(d, f, smoothing_mm):
+    """F_B and its deflection: maximum of the centred moving average of window
+    round(smoothing / spacing) + 1 samples, truncated at the ends (as culm bend does)."""
+    n = len(f)
+    spacing = (d[-1] - d[0]) / (n - 1) if n > 1 else 0.0
+    window = int(round(smoothing_mm / spacing)) + 1 if spacing > 0 else 1
+    h = max(0, window // 2)
+    best, at = None, 0
+    for k in range(n):
+        a, b = max(0, k - h), min(n - 1, k + h)
+        s = sum(f[a:b + 1]) / (b - a + 1)
+        if best is None or s > best:
+            best, at = s, k
+    return best, d[at]
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", help="PNG to write")
@@ -78,6 +95,8 @@ def main(argv):
     ap.add_argument("--label", action="append", default=[],
                     help="legend name for the next input (repeat, in input order)")
     ap.add_argument("--title", default="Bending: force vs deflection")
+    ap.add_argument("--smoothing", type=float, default=0.1,
+                    help="moving-average window for F_B in mm of travel (default 0.1)")
     args = ap.parse_intermixed_args(argv[1:])
     if args.label and len(args.label) != len(args.inputs):
         ap.error("give one --label per input (%d labels, %d inputs)"
@@ -95,12 +114,12 @@ def main(argv):
         if not f:
             print("plot_curves: %s: empty curve" % path, file=sys.stderr)
             return 1
-        imax = max(range(len(f)), key=lambda i: f[i])
+        fb, wb = f_b(d, f, args.smoothing)
+        print("plot_curves: %s: F_B = %.6g N at %.6g mm" % (label, fb, wb))
         line, = ax.plot(d, f, lw=1.6,
-                        label="%s (F$_{max}$ = %.4g N at %.3g mm)" % (label, f[imax], d[imax]))
-        ax.plot([d[imax]], [f[imax]], marker="o", ms=7, mfc="none", mew=1.8,
-                color=line.get_color())
-        ax.annotate("%.4g N" % f[imax], (d[imax], f[imax]), textcoords="offset points",
+                        label="%s (F$_B$ = %.4g N at %.3g mm)" % (label, fb, wb))
+        ax.plot([wb], [fb], marker="o", ms=7, mfc="none", mew=1.8, color=line.get_color())
+        ax.annotate("%.4g N" % fb, (wb, fb), textcoords="offset points",
                     xytext=(6, 6), color=line.get_color(), fontsize=9)
 
     ax.set_xlabel("Deflection (mm)")
