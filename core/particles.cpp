@@ -82,28 +82,33 @@ void BondStore::grow(Index cap) {
     a.assign(vec);
   };
   keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(params); keep(state);
-  keep(status); keep(F); keep(Ti); keep(Tj);
+  keep(status); keep(F); keep(Ti);
   cap_ = cap;
 }
 
-BondIndex BondStore::add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const kernels::BondParams& p, Vec3 n0) {
+BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p) {
   if (n_ == cap_) grow(cap_ < 16 ? 16 : 2 * cap_);
   const Index k = n_++;
   i[k] = pi; j[k] = pj; type[k] = bond_type;
   anchor_i[k] = ai; anchor_j[k] = aj;
   params[k] = p;
-  (void)n0;
   state[k] = kernels::BondState{};
   status[k] = kernels::kBondIntact;
-  F[k] = Vec3{}; Ti[k] = Vec3{}; Tj[k] = Vec3{};
+  F[k] = Vec3{}; Ti[k] = Vec3{};
   return k;
+}
+
+Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {
+  const int e = side == 0 ? i[k] : j[k];
+  const double s = side == 0 ? anchor_i[k] : anchor_j[k];
+  return P.x[e] + s * math::rotate(P.q[e], Vec3{0, 0, 1});
 }
 
 void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
-  params.to_device(); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
+  params.to_device(); state.to_device(); status.to_device(); F.to_device(); Ti.to_device();
 }
-void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); Tj.to_host(); }
+void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); }
 
 kernels::BondView BondStore::view() {
   kernels::BondView b;
@@ -112,13 +117,13 @@ kernels::BondView BondStore::view() {
   b.i = cut(i.span()); b.j = cut(j.span()); b.type = cut(type.span());
   b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
   b.params = cut(params.span()); b.state = cut(state.span()); b.status = cut(status.span());
-  b.F = cut(F.span()); b.Ti = cut(Ti.span()); b.Tj = cut(Tj.span());
+  b.F = cut(F.span()); b.Ti = cut(Ti.span());
   return b;
 }
 
 std::size_t BondStore::bytes() const {
   return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + params.bytes() +
-         state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes();
+         state.bytes() + status.bytes() + F.bytes() + Ti.bytes();
 }
 
 void BondStore::count(Index& intact, Index& tension, Index& shear) {

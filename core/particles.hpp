@@ -69,14 +69,16 @@ class ParticleStore {
 class BondStore {
  public:
   Array<int> i, j, type;
-  Array<Vec3> anchor_i, anchor_j;
+  Array<double> anchor_i, anchor_j;   ///< anchors: offsets along each element's body z axis (m)
   Array<kernels::BondParams> params;
   Array<kernels::BondState> state;
   Array<unsigned char> status;
-  Array<Vec3> F, Ti, Tj;
+  Array<Vec3> F, Ti;   ///< loads on i of the last step (j's follow from them)
 
   Index size() const { return n_; }
-  BondIndex add(int pi, int pj, int bond_type, Vec3 ai, Vec3 aj, const kernels::BondParams& p, Vec3 n0);
+  BondIndex add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p);
+  /// World position of the anchor of bond k on its element i (side 0) or j (side 1), host.
+  Vec3 anchor_point(Index k, int side, const ParticleStore& P) const;
   void shrink_to_fit() { if (cap_ > n_) grow(n_); }
   void to_device();
   void to_host();

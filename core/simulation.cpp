@@ -237,7 +237,6 @@ BondIndex Simulation::add_bond(int a, int b) {
   const kernels::Segment sa = kernels::capsule_segment(P.x[a], ax, P.hl[a]);
   const kernels::Segment sb = kernels::capsule_segment(P.x[b], bx, P.hl[b]);
   const kernels::SegmentParams sp = kernels::closest_segment_params(sa.P, sa.d, sb.P, sb.d);
-  const Vec3 pa = sa.P + sp.s * sa.d, pb = sb.P + sp.t * sb.d;
   const int ta = P.type[a], tb = P.type[b];
   const BondPairParams& bp = tables.bond[tables.idx(P.world[a], ta, tb)];
   kernels::BondParams kp;
@@ -246,9 +245,8 @@ BondIndex Simulation::add_bond(int a, int b) {
   kp.RB = bp.disk_scale * std::min(P.radius[a], P.radius[b]);
   const int T = tables.ntypes();
   const int btype = std::min(ta, tb) * T + std::max(ta, tb);
-  Vec3 n0 = pb - pa;
-  n0 = norm(n0) > 0 ? unit(n0) : Vec3{0, 0, 1};
-  return bonds.add(a, b, btype, rotate_inv(P.q[a], pa - P.x[a]), rotate_inv(P.q[b], pb - P.x[b]), kp, n0);
+  // the anchors are the closest axis points, P + s d = x + (2 s - 1) hl axis (capsule_segment)
+  return bonds.add(a, b, btype, (2.0 * sp.s - 1.0) * P.hl[a], (2.0 * sp.t - 1.0) * P.hl[b], kp);
 }
 
 Index Simulation::create_bonds_by_contact(double factor) {
@@ -351,8 +349,6 @@ void Simulation::initialize() {
   }
   geo_shear_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * geo_slots_)));
   geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(((n + kernels::kSensorBlock - 1) / kernels::kSensorBlock) * G)));
-  fgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
-  tgeo_.assign(std::vector<Vec3>(static_cast<std::size_t>(n)));
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
   particles.shrink_to_fit();
   bonds.shrink_to_fit();
@@ -369,8 +365,8 @@ void Simulation::initialize() {
   kernels::TableView tab{T, contact_table_.span()};
   kernels::GeomView gv{G, geo_slots_, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
-  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, 0.0, fgeo_.span(), tgeo_.span());
-  kernels::gather(p, pair_view(), bonds.view(), incidence_view(), fgeo_.span(), tgeo_.span(), settings.gravity);
+  kernels::gather(p, pair_view(), bonds.view(), incidence_view(), settings.gravity);
+  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, 0.0);
 }
 
 void Simulation::step() {
@@ -389,10 +385,10 @@ void Simulation::step() {
   const kernels::PairView c = pair_view();
   const kernels::BondView b = bonds.view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
-  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, dt_, fgeo_.span(), tgeo_.span());
   kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
   kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo);
-  kernels::gather(p, c, b, incidence_view(), fgeo_.span(), tgeo_.span(), settings.gravity);
+  kernels::gather(p, c, b, incidence_view(), settings.gravity);
+  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, dt_);
   const Index bad = kernels::integrate_second(p, dt_, scheme, settings.max_speed);
   if (bad > 0) {
     particles.to_host();
@@ -440,7 +436,7 @@ std::size_t Simulation::bytes() const {
   return particles.bytes() + bonds.bytes() + pi_.bytes() + pj_.bytes() + shear_.bytes() + pF_.bytes() +
          pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + rev_off_.bytes() +
          rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_shear_.bytes() +
-         geo_pf_.bytes() + fgeo_.bytes() + tgeo_.bytes();
+         geo_pf_.bytes();
 }
 
 std::vector<std::pair<int, int>> Simulation::candidate_list() {

@@ -151,7 +151,7 @@ class Simulation {
   Array<Vec3> x_ref_;
   // geometry
   Array<kernels::GeomDesc> geo_desc_;
-  Array<Vec3> geo_shear_, geo_pf_, fgeo_, tgeo_;
+  Array<Vec3> geo_shear_, geo_pf_;
   std::vector<Vec3> geo_force_;
   std::vector<int> geo_slot_;
   int geo_slots_ = 0;

@@ -30,11 +30,14 @@ struct BondState {
 
 enum BondStatus : unsigned char { kBondIntact = 0, kBondBrokenTension = 1, kBondBrokenShear = 2 };
 
-/// Bond point and normal from the body-fixed anchors.
+/// Bond point and normal from the body-fixed anchors. An anchor is a point of the element's
+/// axis (SPEC 3.4: the closest axis points at creation), so it is stored as its offset along
+/// the body z axis and placed with the element's current axis: p = x + s axis.
 struct BondGeom { Vec3 n, c; double length; };
-CULM_INLINE BondGeom bond_geometry(Vec3 xi, Quat qi, Vec3 ai, double ri, Vec3 xj, Quat qj, Vec3 aj, double rj) {
+CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, Vec3 xj, Vec3 axis_j, double sj,
+                                   double rj) {
   using namespace math;
-  const Vec3 pi_ = xi + rotate(qi, ai), pj = xj + rotate(qj, aj);
+  const Vec3 pi_ = xi + si * axis_i, pj = xj + sj * axis_j;
   const Vec3 D = pj - pi_;
   const double l = norm(D);
   BondGeom g;

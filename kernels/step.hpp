@@ -2,9 +2,9 @@
 /// \file step.hpp
 /// The iteration patterns of one time step (DESIGN.md, One time step), each written once
 /// over a view and parameterised by its law: integration over particles, contacts over
-/// candidate pairs, geometry contacts over particles, bonds over bonds, and the gather
-/// that sums every particle's loads in a fixed order (no atomics: results do not depend
-/// on the thread count).
+/// candidate pairs, bonds over bonds, the gather that sums every particle's pair and bond
+/// loads in a fixed order (no atomics: results do not depend on the thread count), and
+/// geometry contacts over particles, which add their loads last.
 #include "backends/backend.hpp"
 #include "kernels/capsule.hpp"
 #include "kernels/integrator.hpp"
@@ -122,11 +122,13 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
   });
 }
 
-/// Step 4: each particle against every geometry (planes and rollers), loads straight
-/// into the particle's geometry accumulators and the per-geometry sensor buffer.
+/// Step 6 (after the gather): each particle against every geometry (planes and rollers),
+/// loads added to the particle's gathered force and torque, and the per-geometry sensor
+/// buffer. Adding last is the gather's own order (pairs, bonds, then geometry), with no
+/// per-particle geometry buffer and no second pass.
 template <class Law>
 void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const TableView& tab,
-                               double dt, Span<Vec3> fgeo, Span<Vec3> tgeo) {
+                               double dt) {
   // One work item per block of particles: each block sums its particles' forces on each
   // geometry in a fixed order (the sensor), with no per-particle x geometry buffer.
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
@@ -190,8 +192,8 @@ void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const 
       gv.force(blk * gv.n + g) -= Fg;
       F += Fg;
     }
-    fgeo(i) = F;
-    tgeo(i) = T;
+    p.f(i) += F;
+    p.t(i) += T;
     }
   });
 }
@@ -207,8 +209,8 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   backend::parallel_for("culm::bonds", b.n, CULM_LAMBDA(Index k) {
     if (b.status(k) != kBondIntact) return;
     const int i = b.i(k), j = b.j(k);
-    const BondGeom g = bond_geometry(p.x(i), p.q(i), b.anchor_i(k), p.radius(i),
-                                     p.x(j), p.q(j), b.anchor_j(k), p.radius(j));
+    const BondGeom g = bond_geometry(p.x(i), p.axis(i), b.anchor_i(k), p.radius(i),
+                                     p.x(j), p.axis(j), b.anchor_j(k), p.radius(j));
     const double mstar = p.mass(i) * p.mass(j) / (p.mass(i) + p.mass(j));
     const double Ii = 1.0 / p.inv_inertia(i).x, Ij = 1.0 / p.inv_inertia(j).x;
     const double istar = Ii * Ij / (Ii + Ij);
@@ -220,18 +222,18 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
                                          out, sigma, tau);
     if (st != kBondIntact) {
       b.status(k) = st;
-      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0}; b.Tj(k) = Vec3{0, 0, 0};
+      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0};
       return;
     }
     b.state(k) = s;
-    b.F(k) = out.force_i; b.Ti(k) = out.torque_i; b.Tj(k) = out.torque_j;
+    b.F(k) = out.force_i; b.Ti(k) = out.torque_i;
   });
 }
 
-/// Step 6: each particle sums gravity and its external force, its pairs (as first, then as
-/// second), its bonds and its geometry loads, always in the same order.
+/// Step 5b: each particle sums gravity and its external force, its pairs (as first, then as
+/// second) and its bonds, always in the same order; the geometry loads follow (step 6).
 inline void gather(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
-                   Span<Vec3> fgeo, Span<Vec3> tgeo, Vec3 gravity) {
+                   Vec3 gravity) {
   backend::parallel_for("culm::gather", p.n, CULM_LAMBDA(Index k) {
     Vec3 F = p.mass(k) * gravity + p.fext(k);
     Vec3 T{0, 0, 0};
@@ -242,10 +244,11 @@ inline void gather(const ParticleView& p, const PairView& c, const BondView& b, 
     }
     for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
       const Index m = inc.bond_idx(e);
+      // j's torque from i's: T_i + T_j = (c - x_i) x F + (c - x_j) x (-F) = (x_j - x_i) x F,
+      // the moments cancelling, so the bond stores one torque
       if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
-      else { F -= b.F(m); T += b.Tj(m); }
+      else { F -= b.F(m); T += math::cross(p.x(k) - p.x(b.i(m)), b.F(m)) - b.Ti(m); }
     }
-    F += fgeo(k); T += tgeo(k);
     p.f(k) = F;
     p.t(k) = T;
   });

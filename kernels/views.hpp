@@ -46,11 +46,11 @@ struct IncidenceView {
 struct BondView {
   Index n = 0;
   Span<int> i, j, type;
-  Span<Vec3> anchor_i, anchor_j;
+  Span<double> anchor_i, anchor_j;   ///< axial offsets of the anchors (m along body z)
   Span<BondParams> params;
   Span<BondState> state;
   Span<unsigned char> status;
-  Span<Vec3> F, Ti, Tj;
+  Span<Vec3> F, Ti;   ///< loads on i; j gets -F and (x_j - x_i) x F - Ti (gather)
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.

@@ -70,8 +70,8 @@ void build_pair(Simulation& sim, const PairCase& c, const BondPairParams& bp, do
 void anchor_points(Simulation& sim, Vec3& pi, Vec3& pj) {
   sim.particles.to_host();
   const auto& P = sim.particles;
-  pi = P.x[0] + culm::math::rotate(P.q[0], sim.bonds.anchor_i[0]);
-  pj = P.x[1] + culm::math::rotate(P.q[1], sim.bonds.anchor_j[0]);
+  pi = sim.bonds.anchor_point(0, 0, P);
+  pj = sim.bonds.anchor_point(0, 1, P);
 }
 
 /// Two unit tangents of the bond plane; for capsules t1 is the in-plane part of the axis
