@@ -132,7 +132,7 @@ void peak_utilisation(Simulation& sim, std::vector<BondUtilisation>& peak) {
     BondUtilisation& u = peak[static_cast<std::size_t>(sim.bonds.type[k])];
     if (sim.bonds.status[k] == kernels::kBondBrokenTension) { u.tension = std::max(u.tension, 1.0); continue; }
     if (sim.bonds.status[k] == kernels::kBondBrokenShear) { u.shear = std::max(u.shear, 1.0); continue; }
-    const kernels::BondParams& p = sim.bonds.params[k];
+    const kernels::BondParams& p = sim.bonds.params_of(k);
     double sigma = 0, tau = 0;
     kernels::BondV2Law::stresses(p, sim.bonds.state[k], sigma, tau);
     u.tension = std::max(u.tension, sigma / p.sigma_max);

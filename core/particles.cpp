@@ -81,7 +81,7 @@ void BondStore::grow(Index cap) {
     vec.resize(static_cast<std::size_t>(cap));
     a.assign(vec);
   };
-  keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(params); keep(state);
+  keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(param); keep(state);
   keep(status); keep(F); keep(Ti);
   cap_ = cap;
 }
@@ -91,7 +91,13 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   const Index k = n_++;
   i[k] = pi; j[k] = pj; type[k] = bond_type;
   anchor_i[k] = ai; anchor_j[k] = aj;
-  params[k] = p;
+  const std::array<double, 5> key{p.Sn, p.St, p.sigma_max, p.tau_max, p.RB};
+  auto it = set_index_.find(key);
+  if (it == set_index_.end()) {
+    it = set_index_.emplace(key, static_cast<int>(sets_.size())).first;
+    sets_.push_back(p);
+  }
+  param[k] = it->second;
   state[k] = kernels::BondState{};
   status[k] = kernels::kBondIntact;
   F[k] = Vec3{}; Ti[k] = Vec3{};
@@ -106,7 +112,7 @@ Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {
 
 void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
-  params.to_device(); state.to_device(); status.to_device(); F.to_device(); Ti.to_device();
+  param.to_device(); param_sets.assign(sets_); state.to_device(); status.to_device(); F.to_device(); Ti.to_device();
 }
 void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); }
 
@@ -116,13 +122,14 @@ kernels::BondView BondStore::view() {
   auto cut = [this](auto s) { s.n = n_; return s; };
   b.i = cut(i.span()); b.j = cut(j.span()); b.type = cut(type.span());
   b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
-  b.params = cut(params.span()); b.state = cut(state.span()); b.status = cut(status.span());
+  b.param = cut(param.span()); b.sets = param_sets.span(); b.state = cut(state.span()); b.status = cut(status.span());
   b.F = cut(F.span()); b.Ti = cut(Ti.span());
   return b;
 }
 
 std::size_t BondStore::bytes() const {
-  return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + params.bytes() +
+  return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + param.bytes() +
+         sets_.size() * sizeof(kernels::BondParams) +
          state.bytes() + status.bytes() + F.bytes() + Ti.bytes();
 }
 

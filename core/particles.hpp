@@ -3,7 +3,9 @@
 /// Structure-of-arrays stores: particles (capsules; a sphere has zero straight length)
 /// and bonds. Fields are named; each is a backend::Array. Every particle and bond carries
 /// a world index (DESIGN.md, Worlds).
+#include <array>
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -70,13 +72,18 @@ class BondStore {
  public:
   Array<int> i, j, type;
   Array<double> anchor_i, anchor_j;   ///< anchors: offsets along each element's body z axis (m)
-  Array<kernels::BondParams> params;
+  /// Each bond's parameter set (stiffnesses, strengths, disk radius), an index into
+  /// param_sets: the bonds of one type pair and radius share one set.
+  Array<int> param;
+  Array<kernels::BondParams> param_sets;   ///< execution-space copy of the sets (to_device)
   Array<kernels::BondState> state;
   Array<unsigned char> status;
   Array<Vec3> F, Ti;   ///< loads on i of the last step (j's follow from them)
 
   Index size() const { return n_; }
   BondIndex add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p);
+  /// Parameters of bond k (host).
+  const kernels::BondParams& params_of(Index k) const { return sets_[static_cast<std::size_t>(param[k])]; }
   /// World position of the anchor of bond k on its element i (side 0) or j (side 1), host.
   Vec3 anchor_point(Index k, int side, const ParticleStore& P) const;
   void shrink_to_fit() { if (cap_ > n_) grow(n_); }
@@ -90,6 +97,8 @@ class BondStore {
  private:
   void grow(Index cap);
   Index n_ = 0, cap_ = 0;
+  std::vector<kernels::BondParams> sets_;
+  std::map<std::array<double, 5>, int> set_index_;
 };
 
 }  // namespace culm

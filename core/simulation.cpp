@@ -66,7 +66,7 @@ TimeStepInfo Simulation::time_step_info() const {
   for (Index k = 0; k < bonds.size(); ++k) {
     const int i = bonds.i[k], j = bonds.j[k];
     const double ms = particles.mass[i] * particles.mass[j] / (particles.mass[i] + particles.mass[j]);
-    const kernels::BondParams& p = bonds.params[k];
+    const kernels::BondParams& p = bonds.params_of(k);
     const double kn = std::max(p.Sn, p.St) * p.A();
     if (kn > 0) info.bond_min = std::min(info.bond_min, 2.0 * std::sqrt(ms / kn));
   }

@@ -217,7 +217,7 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
     BondLoads out;
     double sigma = 0, tau = 0;
     BondState s = b.state(k);
-    const unsigned char st = Law::update(b.params(k), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
+    const unsigned char st = Law::update(b.sets(b.param(k)), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
                                          p.w(j), dt, opt.moment_feedback, opt.damping, mstar, istar,
                                          out, sigma, tau);
     if (st != kBondIntact) {

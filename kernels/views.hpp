@@ -47,7 +47,8 @@ struct BondView {
   Index n = 0;
   Span<int> i, j, type;
   Span<double> anchor_i, anchor_j;   ///< axial offsets of the anchors (m along body z)
-  Span<BondParams> params;
+  Span<int> param;            ///< index of each bond's parameter set
+  Span<BondParams> sets;      ///< the distinct parameter sets
   Span<BondState> state;
   Span<unsigned char> status;
   Span<Vec3> F, Ti;   ///< loads on i; j gets -F and (x_j - x_i) x F - Ti (gather)

@@ -104,7 +104,7 @@ TEST_CASE("bond stiffness of each channel: S_n A, S_t A, S_t J, S_n I (Eqs. 1-7)
       {
         Simulation sim;
         build_pair(sim, c, bp);
-        CHECK(rel(sim.bonds.params[0].RB, e.RB) < 1e-14);
+        CHECK(rel(sim.bonds.params_of(0).RB, e.RB) < 1e-14);
       }
       Vec3 n, t1, t2;
       double l0;
@@ -273,7 +273,7 @@ TEST_CASE("compression to 2 sigma_max does not break a bond (Eq. 8: -F_n/A is th
   for (int s = 0; s < steps; ++s) sim.step();
   sim.bonds.to_host();
   CHECK(sim.bonds.status[0] == K::kBondIntact);
-  CHECK(rel(-sim.bonds.state[0].fn / sim.bonds.params[0].A(), 2 * sigma_max) < 1e-6);
+  CHECK(rel(-sim.bonds.state[0].fn / sim.bonds.params_of(0).A(), 2 * sigma_max) < 1e-6);
   CHECK(sim.touching_pairs() == 0);
 }
 
@@ -296,7 +296,7 @@ TEST_CASE("shear ramp breaks the bond at tau_max (Eq. 9), within one step's incr
         sim.bonds.to_host();
         if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
         prev = last;
-        last = tau_of(sim.bonds.params[0], sim.bonds.state[0]);
+        last = tau_of(sim.bonds.params_of(0), sim.bonds.state[0]);
       }
       REQUIRE(broke > 0);
       CHECK(sim.bonds.status[0] == K::kBondBrokenShear);
@@ -598,7 +598,7 @@ TEST_CASE("no bond breaks while a stalk sample settles on two supports, at the c
       if (s % 50 == 0 || s == steps) {
         sim.bonds.to_host();
         for (Index k = 0; k < nb; ++k) {
-          const auto& bp = sim.bonds.params[k];
+          const auto& bp = sim.bonds.params_of(k);
           worst = std::max({worst, sigma_of(bp, sim.bonds.state[k]) / bp.sigma_max,
                             tau_of(bp, sim.bonds.state[k]) / bp.tau_max});
         }
