@@ -8,7 +8,8 @@ INPUT is a run directory (uses DIR/result.h5, else DIR/curve.csv), a result.h5 f
 (reads /curve/deflection in m and /curve/force in N) or a curve.csv file (columns
 deflection_mm,force_N). Give one --label per input, in order, to name the legend entries;
 otherwise each curve is named after its run directory (or file name). Each curve's F_B is
-marked and written in the legend: the maximum of the centred moving average over
+marked and written in the legend: for a result.h5 the run's own (attributes F_max_N and
+deflection_at_max_mm), for a curve.csv the maximum of the centred moving average over
 --smoothing mm of travel (default 0.1 mm, as `culm bend`; 0 marks the raw maximum).
 
 Run with Debian's /usr/bin/python3, which has python3-h5py and python3-matplotlib.
@@ -25,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read_h5(path):
+    """Curve of a result.h5, and the run's own F_B and its deflection (None if absent)."""
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -32,7 +34,10 @@ def read_h5(path):
             raise ValueError("%s has no /curve group (not a bend run?)" % path)
         deflection_mm = [1e3 * x for x in f["curve/deflection"][()]]
         force_n = list(f["curve/force"][()])
-    return deflection_mm, force_n
+        fb = None
+        if "F_max_N" in f.attrs and "deflection_at_max_mm" in f.attrs:
+            fb = (float(f.attrs["F_max_N"]), float(f.attrs["deflection_at_max_mm"]))
+    return deflection_mm, force_n, fb
 
 
 def read_csv(path):
@@ -45,7 +50,7 @@ def read_csv(path):
         for row in reader:
             deflection_mm.append(float(row["deflection_mm"]))
             force_n.append(float(row["force_N"]))
-    return deflection_mm, force_n
+    return deflection_mm, force_n, None
 
 
 def resolve(path):
@@ -106,7 +111,7 @@ def main(argv):
     for k, item in enumerate(args.inputs):
         try:
             path, default_label = resolve(item)
-            d, f = read_curve(path)
+            d, f, fb_run = read_curve(path)
         except (OSError, ValueError, KeyError) as e:
             print("plot_curves: %s" % e, file=sys.stderr)
             return 1
@@ -114,13 +119,14 @@ def main(argv):
         if not f:
             print("plot_curves: %s: empty curve" % path, file=sys.stderr)
             return 1
-        fb, wb = f_b(d, f, args.smoothing)
+        # a result.h5 carries the run's own F_B (over the stroke only); a CSV is smoothed here
+        fb, wb = fb_run if fb_run is not None else f_b(d, f, args.smoothing)
         print("plot_curves: %s: F_B = %.6g N at %.6g mm" % (label, fb, wb))
         line, = ax.plot(d, f, lw=1.6,
                         label="%s (F$_B$ = %.4g N at %.3g mm)" % (label, fb, wb))
         ax.plot([wb], [fb], marker="o", ms=7, mfc="none", mew=1.8, color=line.get_color())
         ax.annotate("%.4g N" % fb, (wb, fb), textcoords="offset points",
-                    xytext=(6, 6), color=line.get_color(), fontsize=9)
+                    xytext=(6, 6 - 12 * k), color=line.get_color(), fontsize=9)  # stacked labels
 
     ax.set_xlabel("Deflection (mm)")
     ax.set_ylabel("Force (N)")
