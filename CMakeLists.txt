@@ -28,13 +28,12 @@ if(CULM_WERROR)
   list(APPEND CULM_WARNINGS -Werror)
 endif()
 
-# git hash for --version
-execute_process(COMMAND git rev-parse --short=12 HEAD
-  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CULM_GIT_HASH
-  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT CULM_GIT_HASH)
-  set(CULM_GIT_HASH "unknown")
-endif()
+# git hash for --version and the result files: written at every build (core/version.cpp)
+add_custom_target(culm_git_hash
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${CMAKE_BINARY_DIR}/generated/culm_git_hash.hpp
+          -P ${CMAKE_SOURCE_DIR}/cmake/git_hash.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/culm_git_hash.hpp
+  COMMENT "git hash")
 
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(toml11 REQUIRED)

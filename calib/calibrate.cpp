@@ -16,6 +16,7 @@
 #include "calib/report.hpp"
 #include "core/run.hpp"
 #include "core/simulation.hpp"
+#include "core/version.hpp"
 #include "culm/config.hpp"
 
 namespace culm::calib {
@@ -701,7 +702,7 @@ Json run_calibrate(Deck& deck, const fs::path& out_dir, int workers, bool quiet,
   const RunCounts all = count_runs(records);
   const double wall = wall_time() - t0;
   std::map<std::string, std::string> summary;
-  summary["culm"] = std::string(CULM_VERSION) + " (git " + CULM_GIT_HASH + ", backend " + backend::name() + ")";
+  summary["culm"] = version_string();
   summary["runs"] = std::to_string(all.runs) + " (" + std::to_string(sweep.executed()) + " ran, " +
                     std::to_string(sweep.reused()) + " from the journal), " + std::to_string(all.failed) + " failed (" +
                     std::to_string(all.numerical) + " numerical), " + std::to_string(all.broken) + " broken into pieces";

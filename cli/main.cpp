@@ -17,6 +17,7 @@
 #include "core/check.hpp"
 #include "core/json.hpp"
 #include "core/run.hpp"
+#include "core/version.hpp"
 #include "culm/config.hpp"
 
 namespace {
@@ -109,7 +110,7 @@ int main(int argc, char** argv) {
     return rc == 0 ? 0 : 2;
   }
   if (version) {
-    std::cout << "culm " << CULM_VERSION << " (git " << CULM_GIT_HASH << ", backend " << CULM_BACKEND_NAME << ")\n";
+    std::cout << "culm " << culm::version_string() << "\n";
     return 0;
   }
 

@@ -6,3 +6,5 @@ target_link_libraries(culm_core PUBLIC culm::kernels toml11::toml11 Eigen3::Eige
   ${HDF5_C_LIBRARIES})
 target_include_directories(culm_core SYSTEM PUBLIC ${HDF5_C_INCLUDE_DIRS})
 target_compile_options(culm_core PRIVATE ${CULM_WARNINGS})
+add_dependencies(culm_core culm_git_hash)
+target_include_directories(culm_core PRIVATE ${CMAKE_BINARY_DIR}/generated)

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <unistd.h>
 
+#include "core/version.hpp"
 #include "culm/config.hpp"
 
 namespace culm {
@@ -88,7 +89,7 @@ void write_frame(output::ResultWriter& w, Simulation& sim) {
 
 output::RunInfo run_info(const Deck& deck, std::uint64_t seed) {
   output::RunInfo r;
-  r.culm_version = std::string(CULM_VERSION) + " (" + CULM_GIT_HASH + ")";
+  r.culm_version = std::string(CULM_VERSION) + " (" + git_hash() + ")";
   r.backend = backend::name();
   r.threads = backend::concurrency();
   r.seed = seed;
