@@ -122,6 +122,9 @@ void smooth_and_max(const std::vector<double>& w, const std::vector<double>& f, 
 }
 
 namespace {
+/// "internode-node": the name of bond type index t = a T + b.
+std::string pair_name(const std::vector<std::string>& names, int T, int t) { return names[t / T] + "-" + names[t % T]; }
+
 /// Largest sigma/sigma_max and tau/tau_max per bond type index, merged into `peak`.
 void peak_utilisation(Simulation& sim, std::vector<BondUtilisation>& peak) {
   sim.bonds.state.to_host();
@@ -148,7 +151,7 @@ std::map<std::string, BondUtilisation> by_pair_name(Simulation& sim, std::vector
   for (Index k = 0; k < sim.bonds.size(); ++k) present[static_cast<std::size_t>(sim.bonds.type[k])] = 1;
   std::map<std::string, BondUtilisation> out;
   for (std::size_t t = 0; t < peak.size(); ++t)
-    if (present[t]) out[names[t / T] + "-" + names[t % T]] = peak[t];
+    if (present[t]) out[pair_name(names, T, static_cast<int>(t))] = peak[t];
   return out;
 }
 
@@ -170,7 +173,6 @@ int count_pieces(Simulation& sim) {
 }  // namespace
 
 std::map<std::string, BondUtilisation> bond_utilisation(Simulation& sim) {
-  sim.bonds.to_host();
   std::vector<BondUtilisation> peak;
   peak_utilisation(sim, peak);
   return by_pair_name(sim, peak);
@@ -284,7 +286,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
     for (Index k = 0; k < sim.bonds.size(); ++k) {
       if (sim.bonds.status[k] == kernels::kBondIntact) continue;
       const int bt = sim.bonds.type[k];
-      res.broken_by_pair[names[bt / T] + "-" + names[bt % T]]++;
+      res.broken_by_pair[pair_name(names, T, bt)]++;
     }
   }
   res.pieces = count_pieces(sim);
