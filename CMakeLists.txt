@@ -23,6 +23,10 @@ if(CULM_NATIVE)
   add_compile_options(-march=native)
 endif()
 
+# Nothing reads errno after a math call: without it sqrt is one instruction, with no
+# error branch in the kernels' inner loops.
+add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-math-errno>)
+
 set(CULM_WARNINGS -Wall -Wextra -Wshadow)
 if(CULM_WERROR)
   list(APPEND CULM_WARNINGS -Werror)

@@ -85,26 +85,29 @@ inline void fence() {
 #endif
 }
 
-/// Loops shorter than this run on the calling thread (OpenMP backend).
+/// Loops of less work than this (items x grain) run on the calling thread (OpenMP backend).
 constexpr Index kParallelMin = 2048;
 
-/// parallel_for(label, n, f): f(i) for i in [0, n).
+/// parallel_for(label, n, f): f(i) for i in [0, n). grain: the work of one item in units
+/// of a simple per-element item (a block of 512 particles has grain 512), for the OpenMP
+/// decision whether a loop is worth a fork.
 template <class F>
-void parallel_for(const char* label, Index n, const F& f) {
+void parallel_for(const char* label, Index n, const F& f, Index grain = 1) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  (void)grain;
   Kokkos::parallel_for(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f);
 #elif CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
   // Small loops (a single bending sample) cost more to fork than to run; decided here,
   // since even a parallel region with if(false) calls into the runtime.
-  if (n < kParallelMin) {
+  if (n * grain < kParallelMin) {
     for (Index i = 0; i < n; ++i) f(i);
     return;
   }
 #pragma omp parallel for schedule(static)
   for (Index i = 0; i < n; ++i) f(i);
 #else
-  (void)label;
+  (void)label; (void)grain;
   for (Index i = 0; i < n; ++i) f(i);
 #endif
 }
@@ -122,10 +125,10 @@ template <class T> struct MinOp { static T init() { return std::numeric_limits<T
 template <class T> struct SumOp { static T init() { return T(0); } static void join(T& a, const T& b) { a += b; } };
 
 template <class Op, class T, class F>
-void native_reduce(Index n, const F& f, T& result) {
+void native_reduce(Index n, const F& f, T& result, Index grain) {
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-  if (n < kParallelMin) {
+  if (n * grain < kParallelMin) {
     for (Index i = 0; i < n; ++i) f(i, total);
     result = total;
     return;
@@ -139,6 +142,7 @@ void native_reduce(Index n, const F& f, T& result) {
     Op::join(total, local);
   }
 #else
+  (void)grain;
   for (Index i = 0; i < n; ++i) f(i, total);
 #endif
   result = total;
@@ -147,27 +151,30 @@ void native_reduce(Index n, const F& f, T& result) {
 
 /// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc.
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Max<T> r) {
+void parallel_reduce(const char* label, Index n, const F& f, Max<T> r, Index grain = 1) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  (void)grain;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Max<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::MaxOp<T>>(n, f, r.ref);
+  (void)label; detail::native_reduce<detail::MaxOp<T>>(n, f, r.ref, grain);
 #endif
 }
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Min<T> r) {
+void parallel_reduce(const char* label, Index n, const F& f, Min<T> r, Index grain = 1) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  (void)grain;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Min<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::MinOp<T>>(n, f, r.ref);
+  (void)label; detail::native_reduce<detail::MinOp<T>>(n, f, r.ref, grain);
 #endif
 }
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Sum<T> r) {
+void parallel_reduce(const char* label, Index n, const F& f, Sum<T> r, Index grain = 1) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  (void)grain;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Sum<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::SumOp<T>>(n, f, r.ref);
+  (void)label; detail::native_reduce<detail::SumOp<T>>(n, f, r.ref, grain);
 #endif
 }
 

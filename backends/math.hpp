@@ -39,7 +39,11 @@ CULM_INLINE Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z -
 CULM_INLINE Vec3 operator-(Vec3 a) { return {-a.x, -a.y, -a.z}; }
 CULM_INLINE Vec3 operator*(double s, Vec3 a) { return {s * a.x, s * a.y, s * a.z}; }
 CULM_INLINE Vec3 operator*(Vec3 a, double s) { return {s * a.x, s * a.y, s * a.z}; }
-CULM_INLINE Vec3 operator/(Vec3 a, double s) { return {a.x / s, a.y / s, a.z / s}; }
+/// One division and three products (a division costs several products).
+CULM_INLINE Vec3 operator/(Vec3 a, double s) {
+  const double r = 1.0 / s;
+  return {a.x * r, a.y * r, a.z * r};
+}
 CULM_INLINE Vec3& operator+=(Vec3& a, Vec3 b) { a.x += b.x; a.y += b.y; a.z += b.z; return a; }
 CULM_INLINE Vec3& operator-=(Vec3& a, Vec3 b) { a.x -= b.x; a.y -= b.y; a.z -= b.z; return a; }
 CULM_INLINE Vec3& operator*=(Vec3& a, double s) { a.x *= s; a.y *= s; a.z *= s; return a; }
@@ -71,8 +75,8 @@ CULM_INLINE Quat operator*(Quat a, Quat b) {
           a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
 }
 CULM_INLINE Quat normalized(Quat q) {
-  const double l = sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
-  return {q.w / l, q.x / l, q.y / l, q.z / l};
+  const double r = 1.0 / sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
+  return {q.w * r, q.x * r, q.y * r, q.z * r};
 }
 /// world = R(q) body
 CULM_INLINE Vec3 rotate(Quat q, Vec3 v) {

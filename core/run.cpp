@@ -1,5 +1,7 @@
 #include "core/run.hpp"
 
+#include "core/json.hpp"
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -168,12 +170,23 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   r.element_steps_per_s = wall > 0 ? static_cast<double>(r.elements) * nsteps / wall : 0;
   r.kinetic_energy = sim.kinetic_energy();
   r.bytes = sim.bytes();
+  r.phases = sim.phase_times();
+  r.rebuilds = sim.rebuilds();
+  r.pairs = sim.candidate_pairs();
+  r.touching = sim.touching_pairs();
   if (w) {
     series.write(*w);
     w->commit();
     r.result = opt.out_dir / "result.h5";
   }
   return r;
+}
+
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds) {
+  Json j;
+  j.num("integrate_s", t.integrate).num("neighbours_s", t.neighbours).num("pairs_s", t.pairs)
+      .num("bonds_s", t.bonds).num("finish_s", t.finish).num("neighbour_builds", rebuilds);
+  return j;
 }
 
 }  // namespace culm

@@ -29,8 +29,15 @@ struct RunSummary {
   Index elements = 0, bonds = 0, broken_tension = 0, broken_shear = 0;
   double kinetic_energy = 0;
   std::size_t bytes = 0;
+  Simulation::PhaseTimes phases;  ///< wall time per phase of the step (s)
+  Index rebuilds = 0;             ///< neighbour list builds
+  Index pairs = 0, touching = 0;  ///< candidate pairs and pairs in contact at the end
   std::filesystem::path result;
 };
+
+/// The `--json` object of the per-phase wall times and the neighbour builds.
+class Json;
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds);
 
 /// Shows percent, steps per second and time left on a terminal (stderr), twice a second.
 class Progress {

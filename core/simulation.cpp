@@ -1,6 +1,7 @@
 #include "core/simulation.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <sstream>
 
@@ -25,14 +26,11 @@ ContactParams Tables::contact_params(int world, int a, int b) const {
   const Material& A = materials[a];
   const Material& B = materials[b];
   const PairCoefficients& c = contact[idx(world, a, b)];
-  ContactParams p;
-  p.Estar = 1.0 / ((1 - A.poisson * A.poisson) / A.youngs_modulus + (1 - B.poisson * B.poisson) / B.youngs_modulus);
-  p.Gstar = 1.0 / (2 * (2 - A.poisson) * (1 + A.poisson) / A.youngs_modulus +
-                   2 * (2 - B.poisson) * (1 + B.poisson) / B.youngs_modulus);
-  p.beta = kernels::restitution_beta(c.restitution);
-  p.mu_s = c.static_friction;
-  p.mu_r = c.rolling_friction;
-  return p;
+  const double Estar = 1.0 / ((1 - A.poisson * A.poisson) / A.youngs_modulus + (1 - B.poisson * B.poisson) / B.youngs_modulus);
+  const double Gstar = 1.0 / (2 * (2 - A.poisson) * (1 + A.poisson) / A.youngs_modulus +
+                              2 * (2 - B.poisson) * (1 + B.poisson) / B.youngs_modulus);
+  return kernels::make_contact_params(Estar, Gstar, kernels::restitution_beta(c.restitution), c.static_friction,
+                                      c.rolling_friction);
 }
 
 Vec3 Geometry::displacement(double t) const {
@@ -217,7 +215,79 @@ void Simulation::rebuild_neighbours() {
     tips[2 * k + 1] = particles.x[k] + a;
   }
   x_ref_.assign(tips);
+  build_geometry_candidates();
   ++rebuilds_;
+}
+
+void Simulation::build_geometry_candidates() {
+  // Each particle's geometries whose bounding-sphere test passes within the skin. Valid
+  // while particles move less than skin/2 (the pair rule) and geometries less than skin/2:
+  // then no gap shrinks by more than the skin.
+  const Index n = particles.size();
+  const int G = static_cast<int>(geometries.size());
+  geo_ref_.resize(static_cast<std::size_t>(G));
+  std::vector<kernels::GeomDesc> gd(static_cast<std::size_t>(G));
+  for (int g = 0; g < G; ++g) {
+    const Geometry& s = geometries[g];
+    geo_ref_[g] = s.displacement(time_);
+    gd[g].kind = s.kind;
+    gd[g].point = s.origin + geo_ref_[g];
+    gd[g].dir = unit(s.dir);
+    gd[g].radius = s.radius;
+    gd[g].half_length = 0.5 * s.length;
+  }
+  const bool have_old = geo_off_.size() == n + 1;
+  if (have_old) { geo_off_.to_host(); geo_idx_.to_host(); geo_shear_.to_host(); }
+  std::vector<Index> off(static_cast<std::size_t>(n + 1), 0);
+  std::vector<int> idx;
+  std::vector<Vec3> shear;
+  for (Index i = 0; i < n; ++i) {
+    const Vec3 x = particles.x[i];
+    const double reach = particles.radius[i] + particles.hl[i] + skin_;
+    Index a = have_old ? geo_off_[i] : 0;
+    const Index ae = have_old ? geo_off_[i + 1] : 0;
+    for (int g = 0; g < G; ++g) {
+      const kernels::GeomDesc& d = gd[g];
+      bool near;
+      if (d.kind == 0) {
+        near = dot(x - d.point, d.dir) <= reach;
+      } else {
+        const Vec3 r = x - d.point;
+        const double along = std::clamp(dot(r, d.dir), -d.half_length, d.half_length);
+        const double lim = reach + d.radius;
+        near = norm2(r - along * d.dir) <= lim * lim;
+      }
+      if (!near) continue;
+      // carry the history over by (particle, geometry), both rows sorted by geometry
+      while (a < ae && geo_idx_[a] < g) ++a;
+      const bool kept = a < ae && geo_idx_[a] == g;
+      idx.push_back(g);
+      shear.push_back(kept ? geo_shear_[2 * a] : Vec3{});
+      shear.push_back(kept ? geo_shear_[2 * a + 1] : Vec3{});
+    }
+    off[i + 1] = static_cast<Index>(idx.size());
+  }
+  geo_off_.assign(off);
+  geo_idx_.assign(idx);
+  geo_shear_.assign(shear);
+}
+
+double Simulation::geometry_moved() const {
+  double m = 0;
+  for (std::size_t g = 0; g < geometries.size(); ++g)
+    m = std::max(m, norm(geometries[g].displacement(time_) - geo_ref_[g]));
+  return m;
+}
+
+kernels::GeomView Simulation::geom_view() {
+  kernels::GeomView gv;
+  gv.n = static_cast<int>(geometries.size());
+  gv.g = geo_desc_.span();
+  gv.off = geo_off_.span();
+  gv.geom = geo_idx_.span();
+  gv.shear = geo_shear_.span();
+  gv.force = geo_pf_.span();
+  return gv;
 }
 
 void Simulation::build_bond_incidence() {
@@ -284,7 +354,6 @@ void Simulation::upload_geometry() {
     d.radius = s.radius;
     d.half_length = 0.5 * s.length;
     d.velocity = s.velocity_at(time_);
-    d.slot = geo_slot_[g];
     geo_desc_[g] = d;
   }
   geo_desc_.to_device();
@@ -341,13 +410,7 @@ void Simulation::initialize() {
   const Index n = particles.size();
   const int G = static_cast<int>(geometries.size());
   geo_desc_.resize(G);
-  geo_slot_.assign(static_cast<std::size_t>(G), 0);
-  geo_slots_ = 0;
-  for (int g = 0; g < G; ++g) {
-    geo_slot_[g] = geo_slots_;
-    geo_slots_ += geometries[g].kind == Geometry::Plane ? 2 : 1;
-  }
-  geo_shear_.assign(std::vector<Vec3>(static_cast<std::size_t>(n * geo_slots_)));
+  geo_off_.resize(0);
   geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(((n + kernels::kSensorBlock - 1) / kernels::kSensorBlock) * G)));
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
   particles.shrink_to_fit();
@@ -363,33 +426,53 @@ void Simulation::initialize() {
   upload_geometry();
   kernels::ParticleView p = particles.view();
   kernels::TableView tab{T, contact_table_.span()};
-  kernels::GeomView gv{G, geo_slots_, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
-  kernels::gather(p, pair_view(), bonds.view(), incidence_view(), settings.gravity);
-  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, 0.0);
+  kernels::finish_step<kernels::HertzMindlinLaw>(p, pair_view(), bonds.view(), incidence_view(), geom_view(), tab,
+                                                 settings.gravity, 0.0, scheme_of(settings.integrator),
+                                                 settings.max_speed, false);
 }
+
+namespace {
+/// Seconds since the previous call on the same clock (after the device has finished).
+struct PhaseClock {
+  std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now();
+  double lap() {
+    backend::fence();
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - t).count();
+    t = now;
+    return s;
+  }
+};
+}  // namespace
 
 void Simulation::step() {
   if (!initialized_) initialize();
+  PhaseClock clock;
   kernels::ParticleView p = particles.view();
   const kernels::Scheme scheme = scheme_of(settings.integrator);
   const double maxd2 = kernels::integrate_first(p, x_ref_.span(), dt_, scheme);
-  if (maxd2 > 0.25 * skin_ * skin_) rebuild_neighbours();
+  phase_.integrate += clock.lap();
   time_ += dt_;
   ++steps_;
-  upload_geometry();
-  const int T = tables.ntypes();
   const int G = static_cast<int>(geometries.size());
+  if (maxd2 > 0.25 * skin_ * skin_ || (G > 0 && geometry_moved() > 0.5 * skin_)) rebuild_neighbours();
+  upload_geometry();
+  phase_.neighbours += clock.lap();
+  const int T = tables.ntypes();
   kernels::TableView tab{T, contact_table_.span()};
-  kernels::GeomView gv{G, geo_slots_, geo_desc_.span(), geo_shear_.span(), geo_pf_.span()};
   const kernels::PairView c = pair_view();
   const kernels::BondView b = bonds.view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
+  phase_.pairs += clock.lap();
   kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
   kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo);
-  kernels::gather(p, c, b, incidence_view(), settings.gravity);
-  kernels::compute_geometry_contacts<kernels::HertzMindlinLaw>(p, gv, tab, dt_);
-  const Index bad = kernels::integrate_second(p, dt_, scheme, settings.max_speed);
+  phase_.bonds += clock.lap();
+  const Index bad = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
+                                                                   settings.gravity, dt_, scheme,
+                                                                   settings.max_speed, true);
+  if (G > 0) sum_geometry_forces();
+  phase_.finish += clock.lap();
   if (bad > 0) {
     particles.to_host();
     const Index k = bad - 1;
@@ -402,7 +485,6 @@ void Simulation::step() {
           "or simulation.dt, and check for initial overlaps.";
     throw NumericalError(os.str());
   }
-  if (G > 0) sum_geometry_forces();
 }
 
 void Simulation::sum_geometry_forces() {
@@ -435,7 +517,8 @@ double Simulation::kinetic_energy() {
 std::size_t Simulation::bytes() const {
   return particles.bytes() + bonds.bytes() + pi_.bytes() + pj_.bytes() + shear_.bytes() + pF_.bytes() +
          pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + rev_off_.bytes() +
-         rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_shear_.bytes() +
+         rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
+         geo_idx_.bytes() + geo_shear_.bytes() +
          geo_pf_.bytes();
 }
 

@@ -117,6 +117,10 @@ class Simulation {
   /// Force the particles exerted on geometry g during the last step (world frame).
   Vec3 geometry_force(int g) const { return geo_force_[g]; }
   Index rebuilds() const { return rebuilds_; }
+  /// Wall time spent in each phase of the step since initialize (s), for the profile of
+  /// `--json`: a few clock reads per step, next to microseconds to milliseconds of work.
+  struct PhaseTimes { double integrate = 0, neighbours = 0, pairs = 0, bonds = 0, finish = 0; };
+  const PhaseTimes& phase_times() const { return phase_; }
   Index candidate_pairs() const { return pairs_n_; }
   /// Pairs in contact at the last step.
   Index touching_pairs();
@@ -135,6 +139,9 @@ class Simulation {
   void upload_geometry();
   void sum_geometry_forces();
   void build_bond_incidence();
+  void build_geometry_candidates();
+  double geometry_moved() const;
+  kernels::GeomView geom_view();
   kernels::PairView pair_view();
   kernels::IncidenceView incidence_view();
 
@@ -142,6 +149,7 @@ class Simulation {
   std::int64_t steps_ = 0;
   bool initialized_ = false;
   Index rebuilds_ = 0;
+  PhaseTimes phase_;
   // neighbour list (half, CSR by first particle) and per-pair history/buffers
   Index pairs_n_ = 0;
   Array<int> pi_, pj_;
@@ -151,10 +159,11 @@ class Simulation {
   Array<Vec3> x_ref_;
   // geometry
   Array<kernels::GeomDesc> geo_desc_;
+  Array<Index> geo_off_;        // geometry candidates, CSR by particle (built with the pairs)
+  Array<int> geo_idx_;
   Array<Vec3> geo_shear_, geo_pf_;
   std::vector<Vec3> geo_force_;
-  std::vector<int> geo_slot_;
-  int geo_slots_ = 0;
+  std::vector<Vec3> geo_ref_;   // each geometry's displacement at the last neighbour build
   Array<kernels::ContactParams> contact_table_;
 };
 

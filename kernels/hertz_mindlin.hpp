@@ -15,7 +15,16 @@ struct ContactParams {
   double beta = 0;    ///< ln e / sqrt(ln^2 e + pi^2), <= 0
   double mu_s = 0;    ///< static (Coulomb) friction
   double mu_r = 0;    ///< rolling friction
+  double kt_kn = 0;   ///< sqrt(St / Sn) = sqrt(4 G* / E*): the tangential damping from the normal one
 };
+
+/// The parameters of a pair from E*, G*, restitution beta and the friction coefficients.
+CULM_INLINE ContactParams make_contact_params(double Estar, double Gstar, double beta, double mu_s, double mu_r) {
+  ContactParams p;
+  p.Estar = Estar; p.Gstar = Gstar; p.beta = beta; p.mu_s = mu_s; p.mu_r = mu_r;
+  p.kt_kn = Estar > 0 ? math::sqrt(4.0 * Gstar / Estar) : 0.0;
+  return p;
+}
 
 /// beta of Tsuji et al. for restitution e in (0, 1].
 CULM_INLINE double restitution_beta(double e) {
@@ -43,7 +52,8 @@ struct HertzMindlinLaw {
     const double damp = -2.0 * 0.9128709291752769 * p.beta;  // 2 sqrt(5/6) |beta|
     const double vn = dot(vrel, n);                           // > 0 approaching
     const double fe = (2.0 / 3.0) * Sn * delta;                // = 4/3 E* sqrt(R*) delta^1.5
-    const double fn = fe + damp * sqrt(Sn * mstar) * vn;       // repulsive > 0
+    const double dn = damp * sqrt(Sn * mstar);                 // normal damping coefficient
+    const double fn = fe + dn * vn;                            // repulsive > 0
     fn_hertz = fe;
     const Vec3 vt = vrel - vn * n;
     shear += dt * vt;
@@ -54,7 +64,7 @@ struct HertzMindlinLaw {
       ft = (lim / sqrt(ft2)) * ft;
       shear = (St > 0) ? (-1.0 / St) * ft : Vec3{0, 0, 0};
     } else {
-      ft -= (damp * sqrt(St * mstar)) * vt;
+      ft -= (dn * p.kt_kn) * vt;                                // damp sqrt(St m*)
     }
     return ft - fn * n;
   }

@@ -44,34 +44,20 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
       p.x(k) += dt * p.v(k);
       p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
     }
-    const Vec3 ax = particle_axis(p.q(k));
-    p.axis(k) = ax;
-    const Vec3 a = p.hl(k) * ax;
-    const double d2 = max(norm2(p.x(k) - a - tip_ref(2 * k)), norm2(p.x(k) + a - tip_ref(2 * k + 1)));
+    double d2;
+    const double hl = p.hl(k);
+    if (hl == 0) {
+      // a sphere: its axis enters no kernel (every use is scaled by hl), one point moves
+      d2 = norm2(p.x(k) - tip_ref(2 * k));
+    } else {
+      const Vec3 ax = particle_axis(p.q(k));
+      p.axis(k) = ax;
+      const Vec3 a = hl * ax;
+      d2 = max(norm2(p.x(k) - a - tip_ref(2 * k)), norm2(p.x(k) + a - tip_ref(2 * k + 1)));
+    }
     if (d2 > m) m = d2;
   }, backend::Max<double>(maxd2));
   return maxd2;
-}
-
-/// Step 7: second half kick (Verlet) or kick (Euler), new angular velocity. Returns
-/// 1 + the largest index of a particle whose state is not finite or whose speed exceeds
-/// vmax (0 when all are fine).
-inline Index integrate_second(const ParticleView& p, double dt, Scheme scheme, double vmax) {
-  Index bad = 0;
-  const double vmax2 = vmax * vmax;
-  backend::parallel_reduce("culm::integrate_second", p.n, CULM_LAMBDA(Index k, Index& b) {
-    using namespace math;
-    if (!p.frozen(k)) {
-      const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
-      p.v(k) += (h / p.mass(k)) * p.f(k);
-      p.L(k) += h * p.t(k);
-      p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
-    }
-    const double v2 = norm2(p.v(k));
-    const double s = v2 + norm2(p.x(k)) + norm2(p.w(k));
-    if (!(v2 <= vmax2) || !(s == s) || s > 1e300) { if (k + 1 > b) b = k + 1; }
-  }, backend::Max<Index>(bad));
-  return bad;
 }
 
 /// Step 3: capsule-capsule contacts over candidate pairs with the law's force.
@@ -117,83 +103,12 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
     const Vec3 F = Law::force(cp, Rstar, mstar, g.overlap, g.normal, vrel, dt, sh, fnh);
     c.shear(k) = sh;
     c.F(k) = F;
-    c.Ti(k) = cross(ri_arm, F) + Law::rolling_torque(cp.mu_r, fnh, norm(ri_arm), p.w(i));
-    c.Tj(k) = cross(rj_arm, -F) + Law::rolling_torque(cp.mu_r, fnh, norm(rj_arm), p.w(j));
-  });
-}
-
-/// Step 6 (after the gather): each particle against every geometry (planes and rollers),
-/// loads added to the particle's gathered force and torque, and the per-geometry sensor
-/// buffer. Adding last is the gather's own order (pairs, bonds, then geometry), with no
-/// per-particle geometry buffer and no second pass.
-template <class Law>
-void compute_geometry_contacts(const ParticleView& p, const GeomView& gv, const TableView& tab,
-                               double dt) {
-  // One work item per block of particles: each block sums its particles' forces on each
-  // geometry in a fixed order (the sensor), with no per-particle x geometry buffer.
-  const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
-  backend::parallel_for("culm::geometry_contacts", nb, CULM_LAMBDA(Index blk) {
-    using namespace math;
-    for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
-    const Index iend = min((blk + 1) * kSensorBlock, p.n);
-    for (Index i = blk * kSensorBlock; i < iend; ++i) {
-    Vec3 F{0, 0, 0}, T{0, 0, 0};
-    const Vec3 axis = p.axis(i);
-    const double r = p.radius(i);
-    for (int g = 0; g < gv.n; ++g) {
-      const GeomDesc& G = gv.g(g);
-      // bounding-sphere test first: most particles are far from most geometries
-      const double reach = r + p.hl(i);
-      if (G.kind == 0) {
-        if (dot(p.x(i) - G.point, G.dir) > reach) {
-          gv.shear(i * gv.slots + G.slot) = Vec3{0, 0, 0};
-          gv.shear(i * gv.slots + G.slot + 1) = Vec3{0, 0, 0};
-          continue;
-        }
-      } else {
-        const Vec3 d = p.x(i) - G.point;
-        const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
-        const double lim = reach + G.radius;
-        if (norm2(d - along * G.dir) > lim * lim) {
-          gv.shear(i * gv.slots + G.slot) = Vec3{0, 0, 0};
-          continue;
-        }
-      }
-      const ContactParams& cp = tab.at(p.world(i), p.type(i), G.type);
-      Vec3 Fg{0, 0, 0};
-      Vec3 pts[2];
-      double ov[2] = {0, 0};
-      Vec3 nrm[2];
-      int count = 0;
-      if (G.kind == 0) {
-        const PlaneContacts pc = plane_contacts(p.x(i), axis, p.hl(i), r, G.point, G.dir);
-        count = pc.count;
-        for (int m = 0; m < count; ++m) { pts[m] = pc.point[m]; ov[m] = pc.overlap[m]; nrm[m] = -G.dir; }
-      } else {
-        const Segment s = capsule_segment(p.x(i), axis, p.hl(i));
-        const Vec3 Q = G.point - G.half_length * G.dir;
-        const ContactGeom cg = segment_contact(s.P, s.d, r, Q, (2.0 * G.half_length) * G.dir, G.radius);
-        if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
-      }
-      const int nslots = G.kind == 0 ? 2 : 1;
-      for (int m = 0; m < nslots; ++m) {
-        const Index slot = i * gv.slots + G.slot + m;
-        if (m >= count) { gv.shear(slot) = Vec3{0, 0, 0}; continue; }
-        const Vec3 arm = pts[m] - p.x(i);
-        const Vec3 vrel = (p.v(i) + cross(p.w(i), arm)) - G.velocity;
-        double fnh = 0;
-        Vec3 sh = gv.shear(slot);
-        // Geometry is flat and immovable for the contact law: R* = r, m* = m (SPEC 5.2).
-        const Vec3 f = Law::force(cp, r, p.mass(i), ov[m], nrm[m], vrel, dt, sh, fnh);
-        gv.shear(slot) = sh;
-        Fg += f;
-        T += cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm(arm), p.w(i));
-      }
-      gv.force(blk * gv.n + g) -= Fg;
-      F += Fg;
-    }
-    p.f(i) += F;
-    p.t(i) += T;
+    if (cp.mu_r > 0) {
+      c.Ti(k) = cross(ri_arm, F) + Law::rolling_torque(cp.mu_r, fnh, norm(ri_arm), p.w(i));
+      c.Tj(k) = cross(rj_arm, -F) + Law::rolling_torque(cp.mu_r, fnh, norm(rj_arm), p.w(j));
+    } else {
+      c.Ti(k) = cross(ri_arm, F);
+      c.Tj(k) = cross(rj_arm, -F);
     }
   });
 }
@@ -230,28 +145,143 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   });
 }
 
-/// Step 5b: each particle sums gravity and its external force, its pairs (as first, then as
-/// second) and its bonds, always in the same order; the geometry loads follow (step 6).
-inline void gather(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
-                   Vec3 gravity) {
-  backend::parallel_for("culm::gather", p.n, CULM_LAMBDA(Index k) {
-    Vec3 F = p.mass(k) * gravity + p.fext(k);
-    Vec3 T{0, 0, 0};
-    for (Index e = inc.pair_off(k); e < inc.pair_off(k + 1); ++e) { F += c.F(e); T += c.Ti(e); }
-    for (Index e = inc.rev_off(k); e < inc.rev_off(k + 1); ++e) {
-      const Index m = inc.rev_pair(e);
-      F -= c.F(m); T += c.Tj(m);
+/// Step 5b: particle k's gathered load: gravity and its external force, its pairs (as
+/// first, then as second) and its bonds, always in the same order.
+CULM_INLINE void gather_particle(const ParticleView& p, const PairView& c, const BondView& b,
+                                 const IncidenceView& inc, Vec3 gravity, Index k, Vec3& Fout, Vec3& Tout) {
+  Vec3 F = p.mass(k) * gravity + p.fext(k);
+  Vec3 T{0, 0, 0};
+  for (Index e = inc.pair_off(k); e < inc.pair_off(k + 1); ++e) { F += c.F(e); T += c.Ti(e); }
+  for (Index e = inc.rev_off(k); e < inc.rev_off(k + 1); ++e) {
+    const Index m = inc.rev_pair(e);
+    F -= c.F(m); T += c.Tj(m);
+  }
+  for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
+    const Index m = inc.bond_idx(e);
+    // j's torque from i's: T_i + T_j = (c - x_i) x F + (c - x_j) x (-F) = (x_j - x_i) x F,
+    // the moments cancelling, so the bond stores one torque
+    if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
+    else { F -= b.F(m); T += math::cross(p.x(k) - p.x(b.i(m)), b.F(m)) - b.Ti(m); }
+  }
+  Fout = F;
+  Tout = T;
+}
+
+/// Step 6: particle i against its candidate geometries (planes and rollers): the load on
+/// i summed in F, T, the load on each geometry subtracted from the block's sensor row.
+template <class Law>
+CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, const TableView& tab, double dt,
+                                   Index i, Index blk, Vec3& Fsum, Vec3& Tsum) {
+  using namespace math;
+  Vec3 F{0, 0, 0}, T{0, 0, 0};
+  const Vec3 axis = p.axis(i);
+  const double r = p.radius(i);
+  const double reach = r + p.hl(i);
+  for (Index e = gv.off(i); e < gv.off(i + 1); ++e) {
+    const int g = gv.geom(e);
+    const GeomDesc& G = gv.g(g);
+    // bounding-sphere test first: a candidate is within the skin, not necessarily touching
+    if (G.kind == 0) {
+      if (dot(p.x(i) - G.point, G.dir) > reach) {
+        gv.shear(2 * e) = Vec3{0, 0, 0};
+        gv.shear(2 * e + 1) = Vec3{0, 0, 0};
+        continue;
+      }
+    } else {
+      const Vec3 d = p.x(i) - G.point;
+      const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
+      const double lim = reach + G.radius;
+      if (norm2(d - along * G.dir) > lim * lim) {
+        gv.shear(2 * e) = Vec3{0, 0, 0};
+        continue;
+      }
     }
-    for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
-      const Index m = inc.bond_idx(e);
-      // j's torque from i's: T_i + T_j = (c - x_i) x F + (c - x_j) x (-F) = (x_j - x_i) x F,
-      // the moments cancelling, so the bond stores one torque
-      if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
-      else { F -= b.F(m); T += math::cross(p.x(k) - p.x(b.i(m)), b.F(m)) - b.Ti(m); }
+    const ContactParams& cp = tab.at(p.world(i), p.type(i), G.type);
+    Vec3 Fg{0, 0, 0};
+    Vec3 pts[2];
+    double ov[2] = {0, 0};
+    Vec3 nrm[2];
+    int count = 0;
+    if (G.kind == 0) {
+      const PlaneContacts pc = plane_contacts(p.x(i), axis, p.hl(i), r, G.point, G.dir);
+      count = pc.count;
+      for (int m = 0; m < count; ++m) { pts[m] = pc.point[m]; ov[m] = pc.overlap[m]; nrm[m] = -G.dir; }
+    } else {
+      const Segment s = capsule_segment(p.x(i), axis, p.hl(i));
+      const Vec3 Q = G.point - G.half_length * G.dir;
+      const ContactGeom cg = segment_contact(s.P, s.d, r, Q, (2.0 * G.half_length) * G.dir, G.radius);
+      if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
     }
-    p.f(k) = F;
-    p.t(k) = T;
-  });
+    const int nslots = G.kind == 0 ? 2 : 1;
+    for (int m = 0; m < nslots; ++m) {
+      const Index slot = 2 * e + m;
+      if (m >= count) { gv.shear(slot) = Vec3{0, 0, 0}; continue; }
+      const Vec3 arm = pts[m] - p.x(i);
+      const Vec3 vrel = (p.v(i) + cross(p.w(i), arm)) - G.velocity;
+      double fnh = 0;
+      Vec3 sh = gv.shear(slot);
+      // Geometry is flat and immovable for the contact law: R* = r, m* = m (SPEC 5.2).
+      const Vec3 f = Law::force(cp, r, p.mass(i), ov[m], nrm[m], vrel, dt, sh, fnh);
+      gv.shear(slot) = sh;
+      Fg += f;
+      // rolling friction only where there is any (its norm and division are not free)
+      T += cp.mu_r > 0 ? cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm(arm), p.w(i)) : cross(arm, f);
+    }
+    gv.force(blk * gv.n + g) -= Fg;
+    F += Fg;
+  }
+  Fsum += F;
+  Tsum += T;
+}
+
+/// Step 7: second half kick (Verlet) or kick (Euler) of particle k, new angular velocity.
+/// Returns false when its state is not finite or its speed exceeds sqrt(vmax2).
+CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, double vmax2, Index k) {
+  using namespace math;
+  if (!p.frozen(k)) {
+    const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
+    p.v(k) += (h / p.mass(k)) * p.f(k);
+    p.L(k) += h * p.t(k);
+    const Vec3 ii = p.inv_inertia(k);
+    // isotropic body (a sphere): omega = L / I does not depend on the orientation
+    p.w(k) = ii.x == ii.z ? ii.x * p.L(k) : omega_from_angmom(p.q(k), p.L(k), ii);
+  }
+  const double v2 = norm2(p.v(k));
+  const double s = v2 + norm2(p.x(k)) + norm2(p.w(k));
+  return v2 <= vmax2 && s == s && s <= 1e300;
+}
+
+/// Steps 5b to 7 in one pass over the particles, a block of kSensorBlock at a time: the
+/// gather (pairs, bonds), then the geometry contacts added last (the gather's fixed order,
+/// so results do not depend on the thread count), then, when `kick`, the second half kick.
+/// The geometry sensor rows are per block, summed in order by the caller. Returns 1 + the
+/// largest index of a particle whose state is not finite or whose speed exceeds vmax (0
+/// when all are fine).
+template <class Law>
+Index finish_step(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
+                  const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme,
+                  double vmax, bool kick) {
+  const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
+  const double vmax2 = vmax * vmax;
+  Index bad = 0;
+  backend::parallel_reduce("culm::finish_step", nb, CULM_LAMBDA(Index blk, Index& worst) {
+    for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
+    const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
+    for (Index k = blk * kSensorBlock; k < iend; ++k) {
+      Vec3 F, T;
+      gather_particle(p, c, b, inc, gravity, k, F, T);
+      if (gv.off(k + 1) > gv.off(k)) {
+        Vec3 Fg{0, 0, 0}, Tg{0, 0, 0};
+        geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
+        F += Fg;
+        T += Tg;
+      }
+      p.f(k) = F;
+      p.t(k) = T;
+      if (kick && !kick_particle(p, dt, scheme, vmax2, k) && k + 1 > worst) worst = k + 1;
+    }
+  }, backend::Max<Index>(bad), kSensorBlock);
+  return bad;
 }
 
 }  // namespace culm::kernels

@@ -19,7 +19,7 @@ struct ParticleView {
   Span<Quat> q;
   Span<double> mass, radius, hl;
   Span<Vec3> inv_inertia;   ///< body principal inverse moments (1/It, 1/It, 1/Ia)
-  Span<Vec3> axis;          ///< world axis R(q) e_z, refreshed by integrate_first
+  Span<Vec3> axis;          ///< world axis R(q) e_z, refreshed by integrate_first (not for spheres, hl = 0, where it enters nothing)
   Span<Vec3> fext;          ///< constant external force (N), added in the gather
   Span<int> type, world;
   Span<unsigned char> frozen;  ///< 1: moves with its given v, w; ignores forces
@@ -63,14 +63,17 @@ struct GeomDesc {
   double radius = 0;   ///< roller radius
   double half_length = 0;  ///< roller half length
   Vec3 velocity;       ///< current velocity
-  int slot = 0;        ///< first history slot of this geometry (a plane has 2, a roller 1)
 };
 
+/// Geometry candidates, CSR by particle: the geometries each particle may touch until the
+/// next neighbour build (bounding sphere within the skin), two history slots each (a plane
+/// has two contact points, a roller one).
 struct GeomView {
-  int n = 0;
-  int slots = 0;       ///< history slots per particle (sum over the geometries)
+  int n = 0;           ///< geometries
   Span<GeomDesc> g;
-  Span<Vec3> shear;    ///< tangential history: [i * slots + geometry slot + contact]
+  Span<Index> off;     ///< n_particles + 1: candidates of particle i are [off[i], off[i+1])
+  Span<int> geom;      ///< geometry of each candidate
+  Span<Vec3> shear;    ///< tangential history: [2 * candidate + contact]
   Span<Vec3> force;    ///< force of the particles of block b on geometry g: [b * n + g]
 };
 

@@ -65,8 +65,9 @@ Ran run_culm(const std::string& args, const fs::path& dir) {
 double json_number(const std::string& out, const std::string& key) {
   const std::regex re("\"" + key + "\":(-?[0-9.eE+-]+)");
   std::smatch m;
-  const auto last = out.find_last_of('{');
-  const std::string line = last == std::string::npos ? out : out.substr(last);
+  // the JSON summary is the last line that starts with '{' (it holds nested objects)
+  const auto nl = out.rfind("\n{");
+  const std::string line = nl == std::string::npos ? out : out.substr(nl + 1);
   if (!std::regex_search(line, m, re)) return std::nan("");
   return std::stod(m[1]);
 }
