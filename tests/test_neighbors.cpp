@@ -224,3 +224,47 @@ TEST_CASE("neighbour list == brute force: all in one cell, particles exactly on 
     for (const auto& p : sim.candidate_list()) CHECK(sim.particles.world[p.first] == sim.particles.world[p.second]);
   }
 }
+
+TEST_CASE("geometry candidates: a plane and a roller moving onto resting particles from 30 skins away touch them "
+          "at the analytic time gap / speed, to one step",
+          "[neighbors][geometry]") {
+  // The geometry list is built with the pairs and kept while geometries move less than
+  // half the skin: a geometry approaching from far must still be met on time.
+  const Material A = T::internode(), S = T::steel();
+  const double r = 0.8e-3, speed = 0.5;
+  const double skin = 0.1 * 2 * r;  // the default: 0.1 of the smallest diameter
+  const double start = 30 * skin;
+  for (int kind = 0; kind < 2; ++kind) {
+    Geometry g;
+    if (kind == 0) {
+      g = T::plane(1, Vec3{0, 0, -r - start}, Vec3{0, 0, 1});  // under both, rising
+    } else {
+      g = T::roller(1, Vec3{0, 0, -r - 2e-3 - start}, Vec3{0, 1, 0}, 2e-3, 40 * r);  // along y, under both
+    }
+    g.velocity = Vec3{0, 0, speed};
+    Simulation fresh;
+    T::setup_tables(fresh, {A, S}, T::coefficients(0.5, 0.5, 0.0));
+    fresh.particles.add(T::sphere(fresh, 0, Vec3{0, 0, 0}, r));
+    fresh.particles.add(T::capsule(fresh, 0, Vec3{0, 10 * r, 0}, Vec3{1, 0, 0}, r, 8 * r));
+    fresh.geometries.push_back(g);
+    fresh.initialize();
+    REQUIRE(fresh.skin() == Approx(skin));
+    const double t_contact = start / speed;
+    const Index builds0 = fresh.rebuilds();
+    double t_first = -1;
+    while (fresh.time() < 1.5 * t_contact) {
+      fresh.step();
+      if (t_first < 0 && norm(fresh.geometry_force(0)) > 0) t_first = fresh.time();
+    }
+    INFO((kind == 0 ? "plane" : "roller") << ": first force at " << t_first << " s, analytic " << t_contact
+                                         << " s, dt " << fresh.dt());
+    REQUIRE(t_first > 0);
+    CHECK(std::fabs(t_first - t_contact) <= 1.01 * fresh.dt());
+    // the list was rebuilt because the geometry moved (the particles rest)
+    CHECK(fresh.rebuilds() - builds0 >= 50);
+    // both particles are pushed up: the capsule (lying flat) as well as the sphere
+    fresh.particles.to_host();
+    CHECK(fresh.particles.v[0].z > 0);
+    CHECK(fresh.particles.v[1].z > 0);
+  }
+}
