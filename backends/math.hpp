@@ -84,6 +84,10 @@ CULM_INLINE Vec3 rotate(Quat q, Vec3 v) {
   const Vec3 t = 2.0 * cross(u, v);
   return v + q.w * t + cross(u, t);
 }
+/// R(q) e_z, the body z axis in the world frame: the third column of the rotation matrix.
+CULM_INLINE Vec3 axis_z(Quat q) {
+  return {2.0 * (q.x * q.z + q.w * q.y), 2.0 * (q.y * q.z - q.w * q.x), 1.0 - 2.0 * (q.x * q.x + q.y * q.y)};
+}
 /// body = R(q)^T world
 CULM_INLINE Vec3 rotate_inv(Quat q, Vec3 v) { return rotate(Quat{q.w, -q.x, -q.y, -q.z}, v); }
 /// Quaternion of a rotation by |axis_angle| about axis_angle.

@@ -47,6 +47,14 @@ CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, V
   return g;
 }
 
+/// The two bodies' masses and transverse inverse moments, reduced only where the optional
+/// bond damping needs them (two divisions per bond and step otherwise spent for nothing).
+struct BondInertia {
+  double mi = 0, mj = 0, inv_Ii = 0, inv_Ij = 0;
+  CULM_INLINE double mstar() const { return mi * mj / (mi + mj); }
+  CULM_INLINE double istar() const { return 1.0 / (inv_Ii + inv_Ij); }   // Ii Ij / (Ii + Ij)
+};
+
 struct BondLoads {
   Vec3 force_i;    ///< force on i (j gets the opposite)
   Vec3 torque_i;   ///< total torque on i about its centre
@@ -58,9 +66,10 @@ struct BondV2Law {
   /// (tensile F_n positive) and Eq. 9 tau = |F_t|/A + |M_n| R_B / J.
   CULM_INLINE static void stresses(const BondParams& p, const BondState& s, double& sigma, double& tau) {
     using namespace math;
-    const double A = p.A(), I = p.I(), J = p.J();
-    sigma = s.fn / A + norm(s.mt) * p.RB / I;
-    tau = norm(s.ft) / A + fabs(s.mn) * p.RB / J;
+    // with I = A RB^2 / 4 and J = A RB^2 / 2: one division
+    const double inv = 1.0 / (p.A() * p.RB);
+    sigma = inv * (s.fn * p.RB + 4.0 * norm(s.mt));
+    tau = inv * (norm(s.ft) * p.RB + 2.0 * fabs(s.mn));
   }
 
   /// Advance one intact bond by dt. Returns the new status (kBondIntact if it holds).
@@ -68,17 +77,16 @@ struct BondV2Law {
   CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
                                           Vec3 xi, Vec3 vi, Vec3 wi, Vec3 xj, Vec3 vj, Vec3 wj,
                                           double dt, bool moment_feedback, double damping_ratio,
-                                          double mstar, double istar, BondLoads& out,
+                                          const BondInertia& inertia, BondLoads& out,
                                           double& sigma, double& tau) {
     using namespace math;
     const Vec3 n = g.n;
     // Rotate the shear force and bending moment into the new bond plane, keeping their
     // magnitudes (the normal components follow n because they are stored as scalars).
     auto rotate_in_plane = [&](Vec3 v) {
-      const double m = norm(v);
-      Vec3 w = v - dot(v, n) * n;
-      const double mw = norm(w);
-      return (mw > 0) ? (m / mw) * w : Vec3{0, 0, 0};
+      const Vec3 w = v - dot(v, n) * n;
+      const double mw2 = norm2(w);
+      return (mw2 > 0) ? sqrt(norm2(v) / mw2) * w : Vec3{0, 0, 0};   // |v| / |w|, one root
     };
     s.ft = rotate_in_plane(s.ft);
     s.mt = rotate_in_plane(s.mt);
@@ -110,6 +118,7 @@ struct BondV2Law {
     Vec3 M = s.mn * n + s.mt;
     if (damping_ratio > 0) {
       // critical-damping-ratio dashpot per channel (optional; EDEM documents none)
+      const double mstar = inertia.mstar(), istar = inertia.istar();
       F += (-2.0 * damping_ratio * sqrt(mstar * p.Sn * A) * vn) * n;
       F += (-2.0 * damping_ratio * sqrt(mstar * p.St * A)) * vt;
       M += (-2.0 * damping_ratio * sqrt(istar * p.St * J) * wn) * n;

@@ -14,7 +14,7 @@ namespace culm::kernels {
 
 enum class Scheme { Verlet, Euler };
 
-CULM_INLINE Vec3 particle_axis(Quat q) { return math::rotate(q, Vec3{0, 0, 1}); }
+CULM_INLINE Vec3 particle_axis(Quat q) { return math::axis_z(q); }
 
 /// Step 1: first half kick and drift (Verlet) or drift (Euler). Returns the largest
 /// squared displacement of a capsule's axis end points since tip_ref (2 per particle, at
@@ -126,14 +126,12 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
     const int i = b.i(k), j = b.j(k);
     const BondGeom g = bond_geometry(p.x(i), p.axis(i), b.anchor_i(k), p.radius(i),
                                      p.x(j), p.axis(j), b.anchor_j(k), p.radius(j));
-    const double mstar = p.mass(i) * p.mass(j) / (p.mass(i) + p.mass(j));
-    const double Ii = 1.0 / p.inv_inertia(i).x, Ij = 1.0 / p.inv_inertia(j).x;
-    const double istar = Ii * Ij / (Ii + Ij);
+    const BondInertia inertia{p.mass(i), p.mass(j), p.inv_inertia(i).x, p.inv_inertia(j).x};
     BondLoads out;
     double sigma = 0, tau = 0;
     BondState s = b.state(k);
     const unsigned char st = Law::update(b.sets(b.param(k)), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
-                                         p.w(j), dt, opt.moment_feedback, opt.damping, mstar, istar,
+                                         p.w(j), dt, opt.moment_feedback, opt.damping, inertia,
                                          out, sigma, tau);
     if (st != kBondIntact) {
       b.status(k) = st;
