@@ -78,6 +78,7 @@ class Ctx:
         self.logs = os.path.join(self.results_dir, "logs")
         self.gnu_time = "/usr/bin/time" if os.access("/usr/bin/time", os.X_OK) else None
         self.peers = []
+        self.skip = {tuple(x.split(":", 1)) for x in args.skip.split(",") if ":" in x}
         self.notes = []
         self.failures = []          # culm workloads that failed (exit code)
         self.peer_failures = []
@@ -151,6 +152,7 @@ class Series:
         self.workload, self.code, self.np = workload, code, np_
         self.elements, self.steps, self.bonds = elements, steps, bonds
         self.walls, self.loop_rates, self.rss, self.bytes = [], [], [], []
+        self.phases = []            # culm: per-phase wall times of each run (--json phases)
         self.rc = 0
         self.log = ""
         self.extra = {}
@@ -207,6 +209,8 @@ def culm_json_loop(s):
             return None, {}
         if "bytes" in j:
             s.bytes.append(j["bytes"])
+        if isinstance(j.get("phases"), dict):
+            s.phases.append(j["phases"])
         extra = {k: j[k] for k in ("steps", "elements", "bonds", "kinetic_energy_J") if k in j}
         if "steps" in j:
             s.steps = int(j["steps"])
@@ -297,7 +301,9 @@ def w_settle(name):
     log(f"{name}: {n} spheres ({nx}x{ny}x{nz}), {cfg['steps']} steps")
     culm_run(name, deck, n, cfg["steps"], 1e-6)
     for code in PEERS_OF[name]:
-        if code in CTX.peers:
+        if (code, name) in CTX.skip:
+            CTX.notes.append(f"{code} {name}: left out of this run (--skip)")
+        elif code in CTX.peers:
             peer_settle(name, code, data, n, cfg["yade_steps"] if code == "yade" else cfg["steps"])
 
 
@@ -343,7 +349,9 @@ def w_tube(name):
         if s.workload == name and s.code == "culm" and s.ok() and s.extra.get("bonds") not in (None, nb):
             CTX.failures.append(f"{name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
             log(f"  {name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
-    if "yade" in CTX.peers:
+    if ("yade", name) in CTX.skip:
+        CTX.notes.append(f"yade {name}: left out of this run (--skip)")
+    elif "yade" in CTX.peers:
         peer_tube(name, m, rings, steps, n, nb)
         for s in RESULTS:
             if s.workload == name and s.code == "yade" and s.ok() and s.extra.get("bonds") != str(nb):
@@ -454,6 +462,35 @@ def w_bend_batch(name):
             CTX.failures.append(msg)
 
 
+TRIAD = []
+
+
+def triad_binary():
+    exe = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(CTX.culm))), "bench", "triad")
+    return exe if os.access(exe, os.X_OK) else None
+
+
+def w_triad():
+    """Memory bandwidth of this machine now (bench/triad.cpp): far beyond the caches, and a
+    working set of a few MiB (the last-level cache), at each thread count."""
+    exe = triad_binary()
+    if not exe:
+        CTX.notes.append("bench/triad not built: no memory bandwidth figure (cmake --build build --target triad)")
+        return
+    sizes = [(16, 20), (4, 100)] if CTX.quick else [(256, 20), (4, 200)]
+    for nt in CTX.threads:
+        for mib, reps in sizes:
+            logfile = os.path.join(CTX.logs, f"triad_{mib}MiB_t{nt}.log")
+            rc, _, _ = timed([exe, "--threads", str(nt), "--mib", str(mib), "--repeats", str(reps)], logfile,
+                             env={"OMP_NUM_THREADS": str(nt)})
+            j = last_json(logfile) if rc == 0 else None
+            if j:
+                TRIAD.append(dict(threads=nt, mib=mib, gbs=j["gb_per_s"]))
+                log(f"  triad {mib:4d} MiB x 3, {nt} thread(s): {j['gb_per_s']:.1f} GB/s")
+            else:
+                CTX.notes.append(f"triad {mib} MiB at {nt} thread(s) failed (log {os.path.relpath(logfile, ROOT)})")
+
+
 # ---------------------------------------------------------------------------- report -----
 def fmt_rate(x):
     return f"{x:.3g}" if x else "-"
@@ -523,6 +560,34 @@ def report():
             sp = f"{base / w:.2f}" if base else "-"
             out.append(f"| {b['runs']} | {b['how']} | {b['parallel']} | {w:.2f} [{min(b['walls']):.2f}-{max(b['walls']):.2f}] | "
                        f"{b['runs'] / w:.3g} | {sp} |")
+    if TRIAD:
+        out += ["", "Memory bandwidth (bench/triad: a[i] = b[i] + s c[i], 24 bytes per index, best of the repeats):",
+                "", "| arrays | threads | GB/s |", "| --- | ---: | ---: |"]
+        for t in TRIAD:
+            out.append(f"| 3 x {t['mib']} MiB | {t['threads']} | {t['gbs']:.1f} |")
+    ph = [s for s in RESULTS if s.code == "culm" and s.ok() and s.phases]
+    if ph:
+        out += ["", "Where culm's time goes (--json phases, share of the time loop; median run): integrate = first "
+                "half kick and drift, neighbours = list builds, pairs = particle contacts, bonds, finish = gather, "
+                "geometry contacts, second kick. Bytes per element-step: culm's own bytes/element (its stores, "
+                "lists and history: every array is read or written at least once per step, so this is a lower "
+                "bound of the traffic), times the loop rate = the bandwidth it needs at least.", "",
+                "| workload | threads | integrate | neighbours (builds) | pairs | bonds | finish | bytes/element-step "
+                "| GB/s at least | triad GB/s |",
+                "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for s in ph:
+            p = s.phases[len(s.phases) // 2]
+            keys = ["integrate_s", "neighbours_s", "pairs_s", "bonds_s", "finish_s"]
+            tot = sum(p.get(k, 0) for k in keys) or 1.0
+            sh = [f"{100 * p.get(k, 0) / tot:.0f} %" for k in keys]
+            sh[1] += f" ({p.get('neighbour_builds', '?')})"
+            bpe = statistics.median(s.bytes) / s.elements if s.bytes and s.elements else None
+            lr = s.loop_rate()
+            need = f"{bpe * lr / 1e9:.1f}" if bpe and lr else "-"
+            tri = [t["gbs"] for t in TRIAD if t["threads"] == s.np and t["mib"] >= 16]
+            out.append(f"| {s.workload} | {s.np} | " + " | ".join(sh) + f" | {bpe:.0f} | {need} | "
+                       f"{(f'{tri[0]:.1f}' if tri else '-')} |" if bpe else
+                       f"| {s.workload} | {s.np} | " + " | ".join(sh) + " | - | - | - |")
     mem = [s for s in RESULTS if s.code == "culm" and s.ok() and s.bytes and s.np == CTX.threads[0]]
     if mem:
         out += ["", f"Memory (culm, {CTX.threads[0]} thread(s)): `bytes` from --json (stores, lists, history) and "
@@ -579,6 +644,7 @@ def main():
     ap.add_argument("--only", help="comma-separated workloads: " + ",".join(WORKLOADS))
     ap.add_argument("--threads", default="1,2", help="thread / rank counts (default 1,2)")
     ap.add_argument("--report", default=os.path.join(HERE, "results", "latest.md"))
+    ap.add_argument("--skip", default="", help="peer runs to leave out, CODE:WORKLOAD,... (e.g. yade:settle-fall)")
     args = ap.parse_args()
     CTX = Ctx(args)
     if not os.access(CTX.culm, os.X_OK):
@@ -599,6 +665,7 @@ def main():
         f"{', '.join(CTX.peers) or 'none'}; threads {CTX.threads}; {CTX.repeats} run(s) each")
     t0 = time.perf_counter()
     LOAD.append(os.getloadavg()[0])
+    w_triad()
     for w in selected:
         try:
             RUNNERS[w](w)
