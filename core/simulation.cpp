@@ -197,7 +197,8 @@ void Simulation::rebuild_neighbours() {
   shear_.assign(shear);
   pair_off_.assign(off);
   pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
-  touching_.resize(np);
+  // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
+  touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
   // reverse incidence: pairs in which each particle is second, in pair order
   std::vector<Index> roff(static_cast<std::size_t>(n + 1), 0), rpair(static_cast<std::size_t>(np));
   for (Index e = 0; e < np; ++e) roff[nbr[e] + 1]++;

@@ -87,9 +87,12 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
       g = segment_contact(si.P, si.d, ri, sj.P, sj.d, rj);
     }
     if (!g.touching) {
-      c.shear(k) = Vec3{0, 0, 0};
-      c.touching(k) = 0;
-      c.F(k) = Vec3{0, 0, 0}; c.Ti(k) = Vec3{0, 0, 0}; c.Tj(k) = Vec3{0, 0, 0};
+      // a pair that was apart at the last step already holds zero loads and history
+      if (c.touching(k)) {
+        c.shear(k) = Vec3{0, 0, 0};
+        c.touching(k) = 0;
+        c.F(k) = Vec3{0, 0, 0}; c.Ti(k) = Vec3{0, 0, 0}; c.Tj(k) = Vec3{0, 0, 0};
+      }
       return;
     }
     c.touching(k) = 1;

@@ -31,7 +31,7 @@ struct PairView {
   Span<int> i, j;
   Span<Vec3> shear;       ///< tangential history (SPEC 2)
   Span<Vec3> F, Ti, Tj;   ///< force on i, torque on i, torque on j
-  Span<unsigned char> touching;
+  Span<unsigned char> touching;   ///< 1: in contact at the last step (all 1 after a build); 0: loads are zero
 };
 
 /// Incidence lists (CSR) that let each particle gather its loads in a fixed order.
