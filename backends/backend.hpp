@@ -85,8 +85,11 @@ inline void fence() {
 #endif
 }
 
-/// Loops of less work than this (items x grain) run on the calling thread (OpenMP backend).
-constexpr Index kParallelMin = 2048;
+/// Loops of less work than this (items x grain) run on the calling thread (OpenMP backend):
+/// a parallel region costs a few microseconds and moves the loop's data between cores,
+/// more than a loop of a few hundred particles or bonds takes (the 132-element bending
+/// sample and the 11-ring tube run faster on one thread).
+constexpr Index kParallelMin = 1024;
 
 /// parallel_for(label, n, f): f(i) for i in [0, n). grain: the work of one item in units
 /// of a simple per-element item (a block of 512 particles has grain 512), for the OpenMP

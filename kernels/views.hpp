@@ -78,7 +78,9 @@ struct GeomView {
 };
 
 /// Particles per block of the geometry sensor sums (fixed, so sums do not depend on threads).
-constexpr Index kSensorBlock = 512;
+/// Small, so that the blocks split over threads where integrate_first's particles do:
+/// each core then finishes the particles it drifted and their data stays in its cache.
+constexpr Index kSensorBlock = 64;
 
 /// Contact parameters per (world, type_i, type_j), and the mass/inertia of geometry.
 struct TableView {
