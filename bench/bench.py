@@ -583,11 +583,10 @@ def report():
             sh[1] += f" ({p.get('neighbour_builds', '?')})"
             bpe = statistics.median(s.bytes) / s.elements if s.bytes and s.elements else None
             lr = s.loop_rate()
-            need = f"{bpe * lr / 1e9:.1f}" if bpe and lr else "-"
             tri = [t["gbs"] for t in TRIAD if t["threads"] == s.np and t["mib"] >= 16]
-            out.append(f"| {s.workload} | {s.np} | " + " | ".join(sh) + f" | {bpe:.0f} | {need} | "
-                       f"{(f'{tri[0]:.1f}' if tri else '-')} |" if bpe else
-                       f"| {s.workload} | {s.np} | " + " | ".join(sh) + " | - | - | - |")
+            cells = sh + [f"{bpe:.0f}" if bpe else "-", f"{bpe * lr / 1e9:.1f}" if bpe and lr else "-",
+                          f"{tri[0]:.1f}" if tri else "-"]
+            out.append(f"| {s.workload} | {s.np} | " + " | ".join(cells) + " |")
     mem = [s for s in RESULTS if s.code == "culm" and s.ok() and s.bytes and s.np == CTX.threads[0]]
     if mem:
         out += ["", f"Memory (culm, {CTX.threads[0]} thread(s)): `bytes` from --json (stores, lists, history) and "

@@ -211,7 +211,7 @@ void Simulation::rebuild_neighbours() {
   rev_pair_.assign(rpair);
   std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
   for (Index k = 0; k < n; ++k) {
-    const Vec3 a = particles.hl[k] * rotate(particles.q[k], Vec3{0, 0, 1});
+    const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
     tips[2 * k] = particles.x[k] - a;
     tips[2 * k + 1] = particles.x[k] + a;
   }
@@ -248,17 +248,7 @@ void Simulation::build_geometry_candidates() {
     Index a = have_old ? geo_off_[i] : 0;
     const Index ae = have_old ? geo_off_[i + 1] : 0;
     for (int g = 0; g < G; ++g) {
-      const kernels::GeomDesc& d = gd[g];
-      bool near;
-      if (d.kind == 0) {
-        near = dot(x - d.point, d.dir) <= reach;
-      } else {
-        const Vec3 r = x - d.point;
-        const double along = std::clamp(dot(r, d.dir), -d.half_length, d.half_length);
-        const double lim = reach + d.radius;
-        near = norm2(r - along * d.dir) <= lim * lim;
-      }
-      if (!near) continue;
+      if (!kernels::geometry_within(gd[g], x, reach)) continue;
       // carry the history over by (particle, geometry), both rows sorted by geometry
       while (a < ae && geo_idx_[a] < g) ++a;
       const bool kept = a < ae && geo_idx_[a] == g;
@@ -416,7 +406,7 @@ void Simulation::initialize() {
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
   particles.shrink_to_fit();
   bonds.shrink_to_fit();
-  for (Index k = 0; k < n; ++k) particles.axis[k] = rotate(particles.q[k], Vec3{0, 0, 1});
+  for (Index k = 0; k < n; ++k) particles.axis[k] = kernels::particle_axis(particles.q[k]);
   particles.to_device();
   bonds.to_device();
   build_bond_incidence();

@@ -9,11 +9,12 @@ namespace culm::kernels {
 using math::Vec3;
 using math::Quat;
 
-/// omega = R I_body^-1 R^T L, with inv_inertia the body principal inverse moments. For a
-/// body symmetric about its z axis a (a capsule: inv_inertia.x == .y) this is
-/// L / I_t + (1/I_a - 1/I_t) (a . L) a, without the two rotations.
+/// omega = R I_body^-1 R^T L, with inv_inertia the body principal inverse moments. For an
+/// isotropic body (a sphere) this is L / I; for one symmetric about its z axis a (a capsule:
+/// inv_inertia.x == .y) L / I_t + (1/I_a - 1/I_t) (a . L) a, without the two rotations.
 CULM_INLINE Vec3 omega_from_angmom(Quat q, Vec3 L, Vec3 inv_inertia) {
   using namespace math;
+  if (inv_inertia.x == inv_inertia.z && inv_inertia.x == inv_inertia.y) return inv_inertia.x * L;
   if (inv_inertia.x == inv_inertia.y) {
     const Vec3 a = axis_z(q);
     return inv_inertia.x * L + ((inv_inertia.z - inv_inertia.x) * dot(a, L)) * a;

@@ -16,6 +16,17 @@ enum class Scheme { Verlet, Euler };
 
 CULM_INLINE Vec3 particle_axis(Quat q) { return math::axis_z(q); }
 
+/// Bounding-sphere test of a geometry: can a body whose points lie within `reach` of x touch
+/// it? The kernel asks it with the body's reach, the candidate build with reach + skin.
+CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
+  using namespace math;
+  if (G.kind == 0) return !(dot(x - G.point, G.dir) > reach);
+  const Vec3 d = x - G.point;
+  const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
+  const double lim = reach + G.radius;
+  return !(norm2(d - along * G.dir) > lim * lim);
+}
+
 /// Step 1: first half kick and drift (Verlet) or drift (Euler). Returns the largest
 /// squared displacement of a capsule's axis end points since tip_ref (2 per particle, at
 /// the last neighbour build): every point of the axis moved at most that much.
@@ -33,8 +44,8 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
       p.x(k) += dt * p.v(k);
       const Vec3 ii = p.inv_inertia(k);
       if (ii.x == ii.z) {
-        // isotropic body (a sphere): omega = L / I does not depend on the orientation
-        p.w(k) = ii.x * p.L(k);
+        // isotropic body (a sphere): omega does not depend on the orientation, no Richardson
+        p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
         p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
       } else {
         p.q(k) = richardson(p.q(k), p.L(k), ii, dt);
@@ -169,33 +180,24 @@ CULM_INLINE void gather_particle(const ParticleView& p, const PairView& c, const
 }
 
 /// Step 6: particle i against its candidate geometries (planes and rollers): the load on
-/// i summed in F, T, the load on each geometry subtracted from the block's sensor row.
+/// i in F, T, the load on each geometry subtracted from the block's sensor row.
 template <class Law>
 CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, const TableView& tab, double dt,
-                                   Index i, Index blk, Vec3& Fsum, Vec3& Tsum) {
+                                   Index i, Index blk, Vec3& F, Vec3& T) {
   using namespace math;
-  Vec3 F{0, 0, 0}, T{0, 0, 0};
+  F = Vec3{0, 0, 0};
+  T = Vec3{0, 0, 0};
   const Vec3 axis = p.axis(i);
   const double r = p.radius(i);
   const double reach = r + p.hl(i);
   for (Index e = gv.off(i); e < gv.off(i + 1); ++e) {
     const int g = gv.geom(e);
     const GeomDesc& G = gv.g(g);
-    // bounding-sphere test first: a candidate is within the skin, not necessarily touching
-    if (G.kind == 0) {
-      if (dot(p.x(i) - G.point, G.dir) > reach) {
-        gv.shear(2 * e) = Vec3{0, 0, 0};
-        gv.shear(2 * e + 1) = Vec3{0, 0, 0};
-        continue;
-      }
-    } else {
-      const Vec3 d = p.x(i) - G.point;
-      const double along = clamp(dot(d, G.dir), -G.half_length, G.half_length);
-      const double lim = reach + G.radius;
-      if (norm2(d - along * G.dir) > lim * lim) {
-        gv.shear(2 * e) = Vec3{0, 0, 0};
-        continue;
-      }
+    // a candidate is within the skin, not necessarily touching
+    if (!geometry_within(G, p.x(i), reach)) {
+      gv.shear(2 * e) = Vec3{0, 0, 0};
+      if (G.kind == 0) gv.shear(2 * e + 1) = Vec3{0, 0, 0};
+      continue;
     }
     const ContactParams& cp = tab.at(p.world(i), p.type(i), G.type);
     Vec3 Fg{0, 0, 0};
@@ -231,8 +233,6 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
     gv.force(blk * gv.n + g) -= Fg;
     F += Fg;
   }
-  Fsum += F;
-  Tsum += T;
 }
 
 /// Step 7: second half kick (Verlet) or kick (Euler) of particle k, new angular velocity.
@@ -243,9 +243,7 @@ CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, 
     const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
     p.v(k) += (h / p.mass(k)) * p.f(k);
     p.L(k) += h * p.t(k);
-    const Vec3 ii = p.inv_inertia(k);
-    // isotropic body (a sphere): omega = L / I does not depend on the orientation
-    p.w(k) = ii.x == ii.z ? ii.x * p.L(k) : omega_from_angmom(p.q(k), p.L(k), ii);
+    p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
   }
   const double v2 = norm2(p.v(k));
   const double s = v2 + norm2(p.x(k)) + norm2(p.w(k));
@@ -272,7 +270,7 @@ Index finish_step(const ParticleView& p, const PairView& c, const BondView& b, c
       Vec3 F, T;
       gather_particle(p, c, b, inc, gravity, k, F, T);
       if (gv.off(k + 1) > gv.off(k)) {
-        Vec3 Fg{0, 0, 0}, Tg{0, 0, 0};
+        Vec3 Fg, Tg;
         geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
         F += Fg;
         T += Tg;
