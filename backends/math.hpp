@@ -78,6 +78,14 @@ CULM_INLINE Quat normalized(Quat q) {
   const double r = 1.0 / sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
   return {q.w * r, q.x * r, q.y * r, q.z * r};
 }
+/// q / |q| for a q that a small rotation step moved off the unit sphere: for |q|^2 = 1 + e
+/// with |e| < 1e-5, 1/sqrt(1 + e) = 1 - e/2 + 3 e^2/8 to within 5 |e|^3 / 16 < 3.2e-16
+/// (round-off), without the root and the division; otherwise exactly.
+CULM_INLINE Quat normalized_near_unit(Quat q) {
+  const double e = q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z - 1.0;
+  const double r = fabs(e) < 1e-5 ? 1.0 + e * (-0.5 + 0.375 * e) : 1.0 / sqrt(1.0 + e);
+  return {q.w * r, q.x * r, q.y * r, q.z * r};
+}
 /// world = R(q) body
 CULM_INLINE Vec3 rotate(Quat q, Vec3 v) {
   const Vec3 u{q.x, q.y, q.z};

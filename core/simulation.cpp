@@ -300,10 +300,9 @@ BondIndex Simulation::add_bond(int a, int b) {
   const kernels::SegmentParams sp = kernels::closest_segment_params(sa.P, sa.d, sb.P, sb.d);
   const int ta = P.type[a], tb = P.type[b];
   const BondPairParams& bp = tables.bond[tables.idx(P.world[a], ta, tb)];
-  kernels::BondParams kp;
-  kp.Sn = bp.normal_stiffness; kp.St = bp.shear_stiffness;
-  kp.sigma_max = bp.normal_strength; kp.tau_max = bp.shear_strength;
-  kp.RB = bp.disk_scale * std::min(P.radius[a], P.radius[b]);
+  const kernels::BondParams kp =
+      kernels::make_bond_params(bp.normal_stiffness, bp.shear_stiffness, bp.normal_strength, bp.shear_strength,
+                                bp.disk_scale * std::min(P.radius[a], P.radius[b]));
   const int T = tables.ntypes();
   const int btype = std::min(ta, tb) * T + std::max(ta, tb);
   // the anchors are the closest axis points, P + s d = x + (2 s - 1) hl axis (capsule_segment)

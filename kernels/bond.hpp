@@ -10,15 +10,32 @@ namespace culm::kernels {
 using math::Vec3;
 using math::Quat;
 
-/// Bond stiffnesses, strengths and disk geometry (per bond, from its type pair).
+/// Bond stiffnesses, strengths and disk geometry (per parameter set, from its type pair),
+/// with what the kernel derives from them once (make_bond_params) instead of every step.
 struct BondParams {
   double Sn = 0, St = 0;          ///< stiffness per unit area (N/m^3)
   double sigma_max = 0, tau_max = 0;  ///< strengths (Pa)
   double RB = 0;                  ///< disk radius BDS * min(r_i, r_j)
+  // derived (make_bond_params)
+  double kn = 0, kt = 0, kb = 0, ktw = 0;   ///< Sn A, St A (N/m), Sn I, St J (N m/rad)
+  double sqrt_kn = 0, sqrt_kt = 0, sqrt_kb = 0, sqrt_ktw = 0;   ///< for the optional dashpots
+  double sigma_lim = 0, tau_lim = 0;   ///< sigma_max A RB, tau_max A RB (the criteria without roots)
   CULM_INLINE double A() const { return math::pi * RB * RB; }
   CULM_INLINE double J() const { return 0.5 * math::pi * RB * RB * RB * RB; }
   CULM_INLINE double I() const { return 0.25 * math::pi * RB * RB * RB * RB; }
 };
+
+/// A bond's parameters with the derived stiffnesses and limits filled in.
+CULM_INLINE BondParams make_bond_params(double Sn, double St, double sigma_max, double tau_max, double RB) {
+  using namespace math;
+  BondParams p;
+  p.Sn = Sn; p.St = St; p.sigma_max = sigma_max; p.tau_max = tau_max; p.RB = RB;
+  p.kn = Sn * p.A(); p.kt = St * p.A(); p.kb = Sn * p.I(); p.ktw = St * p.J();
+  p.sqrt_kn = sqrt(p.kn); p.sqrt_kt = sqrt(p.kt); p.sqrt_kb = sqrt(p.kb); p.sqrt_ktw = sqrt(p.ktw);
+  p.sigma_lim = sigma_max * p.A() * RB;
+  p.tau_lim = tau_max * p.A() * RB;
+  return p;
+}
 
 /// Incrementally updated loads of one bond. fn and mn are the components along the
 /// current normal n (i -> j) of the force and moment on i (fn > 0 is tension); ft, mt lie
@@ -43,16 +60,22 @@ CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, V
   BondGeom g;
   g.length = l;
   g.n = D / l;
-  g.c = pi_ + (l * ri / (ri + rj)) * g.n;
+  g.c = pi_ + (ri / (ri + rj)) * D;   // l r_i / (r_i + r_j) along n, off the root's chain
   return g;
 }
 
 /// The two bodies' masses and transverse inverse moments, reduced only where the optional
-/// bond damping needs them (two divisions per bond and step otherwise spent for nothing).
+/// bond damping needs them.
 struct BondInertia {
   double mi = 0, mj = 0, inv_Ii = 0, inv_Ij = 0;
   CULM_INLINE double mstar() const { return mi * mj / (mi + mj); }
   CULM_INLINE double istar() const { return 1.0 / (inv_Ii + inv_Ij); }   // Ii Ij / (Ii + Ij)
+  /// sqrt(m*) and sqrt(I*) with one division: 1 / ((mi + mj)(1/Ii + 1/Ij)) serves both.
+  CULM_INLINE void sqrt_reduced(double& sm, double& si) const {
+    const double s = inv_Ii + inv_Ij, r = 1.0 / ((mi + mj) * s);
+    sm = math::sqrt(mi * mj * s * r);
+    si = math::sqrt((mi + mj) * r);
+  }
 };
 
 struct BondLoads {
@@ -72,13 +95,24 @@ struct BondV2Law {
     tau = inv * (norm(s.ft) * p.RB + 2.0 * fabs(s.mn));
   }
 
+  /// Eqs. 8 and 9 as the kernel asks them, without a root: sigma > sigma_max is
+  /// F_n R_B + 4 |M_t| > sigma_max A R_B, i.e. 16 |M_t|^2 > (sigma_lim - F_n R_B)^2 when the
+  /// right side is positive (failure at once when it is not), and tau > tau_max likewise.
+  CULM_INLINE static unsigned char check(const BondParams& p, const BondState& s) {
+    using namespace math;
+    const double rs = p.sigma_lim - s.fn * p.RB;
+    if (rs < 0 || 16.0 * norm2(s.mt) > rs * rs) return kBondBrokenTension;
+    const double rt = p.tau_lim - 2.0 * fabs(s.mn);
+    if (rt < 0 || norm2(s.ft) * (p.RB * p.RB) > rt * rt) return kBondBrokenShear;
+    return kBondIntact;
+  }
+
   /// Advance one intact bond by dt. Returns the new status (kBondIntact if it holds).
   /// On failure the loads are zero and the state is left as it was at failure.
   CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
                                           Vec3 xi, Vec3 vi, Vec3 wi, Vec3 xj, Vec3 vj, Vec3 wj,
                                           double dt, bool moment_feedback, double damping_ratio,
-                                          const BondInertia& inertia, BondLoads& out,
-                                          double& sigma, double& tau) {
+                                          const BondInertia& inertia, BondLoads& out) {
     using namespace math;
     const Vec3 n = g.n;
     // Rotate the shear force and bending moment into the new bond plane, keeping their
@@ -104,25 +138,24 @@ struct BondV2Law {
     const double wn = dot(w, n);
     const Vec3 wt = w - wn * n;
 
-    const double A = p.A(), I = p.I(), J = p.J();
-    s.fn += -p.Sn * A * vn * dt;
-    s.ft += (-p.St * A * dt) * vt;
-    s.mn += -p.St * J * wn * dt;
-    s.mt += (-p.Sn * I * dt) * wt;
+    s.fn -= p.kn * vn * dt;
+    s.ft += (-p.kt * dt) * vt;
+    s.mn -= p.ktw * wn * dt;
+    s.mt += (-p.kb * dt) * wt;
 
-    stresses(p, s, sigma, tau);
-    if (sigma > p.sigma_max) return kBondBrokenTension;
-    if (tau > p.tau_max) return kBondBrokenShear;
+    const unsigned char st = check(p, s);
+    if (st != kBondIntact) return st;
 
     Vec3 F = s.fn * n + s.ft;
     Vec3 M = s.mn * n + s.mt;
     if (damping_ratio > 0) {
-      // critical-damping-ratio dashpot per channel (optional; EDEM documents none)
-      const double mstar = inertia.mstar(), istar = inertia.istar();
-      F += (-2.0 * damping_ratio * sqrt(mstar * p.Sn * A) * vn) * n;
-      F += (-2.0 * damping_ratio * sqrt(mstar * p.St * A)) * vt;
-      M += (-2.0 * damping_ratio * sqrt(istar * p.St * J) * wn) * n;
-      M += (-2.0 * damping_ratio * sqrt(istar * p.Sn * I)) * wt;
+      // critical-damping-ratio dashpot per channel, 2 zeta sqrt(m* k) (optional; EDEM
+      // documents none)
+      double sm, si;
+      inertia.sqrt_reduced(sm, si);
+      const double cm = -2.0 * damping_ratio * sm, ci = -2.0 * damping_ratio * si;
+      F += (cm * p.sqrt_kn * vn) * n + (cm * p.sqrt_kt) * vt;
+      M += (ci * p.sqrt_ktw * wn) * n + (ci * p.sqrt_kb) * wt;
     }
     out.force_i = F;
     out.torque_i = cross(g.c - xi, F);

@@ -23,10 +23,11 @@ CULM_INLINE Vec3 omega_from_angmom(Quat q, Vec3 L, Vec3 inv_inertia) {
   return rotate(q, Vec3{b.x * inv_inertia.x, b.y * inv_inertia.y, b.z * inv_inertia.z});
 }
 
-/// q + h * (0, w) (x) q, normalised.
+/// q + h * (0, w) (x) q, normalised (q unit: the step moves it off the sphere by
+/// O(h^2 |w|^2), which normalized_near_unit corrects without a root).
 CULM_INLINE Quat advance_quat(Quat q, Vec3 w, double h) {
   const Quat wq = Quat{0, w.x, w.y, w.z} * q;
-  return math::normalized(Quat{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
+  return math::normalized_near_unit(Quat{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
 }
 
 /// One Richardson step of dq/dt = 1/2 w (x) q over dt with w recomputed from L at the half step.
@@ -37,7 +38,8 @@ CULM_INLINE Quat richardson(Quat q, Vec3 L, Vec3 inv_inertia, double dt) {
   Quat qh = advance_quat(q, w0, 0.5 * dtq);
   const Vec3 wh = omega_from_angmom(qh, L, inv_inertia);
   qh = advance_quat(qh, wh, 0.5 * dtq);
-  return math::normalized(Quat{2 * qh.w - qfull.w, 2 * qh.x - qfull.x, 2 * qh.y - qfull.y, 2 * qh.z - qfull.z});
+  return math::normalized_near_unit(
+      Quat{2 * qh.w - qfull.w, 2 * qh.x - qfull.x, 2 * qh.y - qfull.y, 2 * qh.z - qfull.z});
 }
 
 /// Solid capsule mass and principal inertia (body z = axis), SPEC 5.3.

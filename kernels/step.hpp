@@ -142,11 +142,9 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
                                      p.x(j), p.axis(j), b.anchor_j(k), p.radius(j));
     const BondInertia inertia{p.mass(i), p.mass(j), p.inv_inertia(i).x, p.inv_inertia(j).x};
     BondLoads out;
-    double sigma = 0, tau = 0;
     BondState s = b.state(k);
     const unsigned char st = Law::update(b.sets(b.param(k)), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
-                                         p.w(j), dt, opt.moment_feedback, opt.damping, inertia,
-                                         out, sigma, tau);
+                                         p.w(j), dt, opt.moment_feedback, opt.damping, inertia, out);
     if (st != kBondIntact) {
       b.status(k) = st;
       b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0};

@@ -7,6 +7,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -210,6 +211,40 @@ TEST_CASE("bond creation rule (SPEC 3.5): gap <= (f_c - 1)(r_i + r_j), exactly o
   CHECK(sim.bonds.size() == 1);
   CHECK(sim.bonds.i[0] == 0);
   CHECK(sim.bonds.j[0] == 1);
+}
+
+TEST_CASE("the kernel's root-free failure check decides as Eqs. 8 and 9 do (sigma = F_n/A + |M_t| R_B/I, "
+          "tau = |F_t|/A + |M_n| R_B/J) on 2e5 random loads, ties within 1e-12 aside",
+          "[bonds]") {
+  const K::BondParams p = K::make_bond_params(1e11, 4e10, 2e6, 1.5e6, 0.9e-3);
+  CHECK(p.kn == Approx(p.Sn * p.A()).epsilon(1e-15));
+  CHECK(p.kb == Approx(p.Sn * p.I()).epsilon(1e-15));
+  CHECK(p.ktw == Approx(p.St * p.J()).epsilon(1e-15));
+  std::mt19937_64 rng(7);
+  // loads around the strengths: F ~ sigma_max A, M ~ sigma_max I / R_B
+  const double F0_ = p.sigma_max * p.A(), M0_ = p.sigma_max * p.I() / p.RB;
+  std::uniform_real_distribution<double> U(-1.0, 1.0), scale(0.0, 1.5);
+  int tension = 0, shear = 0, intact = 0;
+  for (int k = 0; k < 200000; ++k) {
+    K::BondState st;
+    const double F0 = scale(rng) * F0_, M0 = scale(rng) * M0_;
+    st.fn = F0 * U(rng);
+    st.mn = M0 * U(rng);
+    st.ft = F0 * Vec3{U(rng), U(rng), 0};
+    st.mt = M0 * Vec3{0, U(rng), U(rng)};
+    const double sigma = sigma_of(p, st), tau = tau_of(p, st);
+    if (std::fabs(sigma / p.sigma_max - 1) < 1e-12 || std::fabs(tau / p.tau_max - 1) < 1e-12) continue;
+    const unsigned char expect = sigma > p.sigma_max ? K::kBondBrokenTension
+                                 : tau > p.tau_max  ? K::kBondBrokenShear
+                                                    : K::kBondIntact;
+    const unsigned char got = K::BondV2Law::check(p, st);
+    if (got != expect) FAIL_CHECK("state " << k << ": sigma " << sigma << ", tau " << tau);
+    (expect == K::kBondIntact ? intact : expect == K::kBondBrokenTension ? tension : shear) += 1;
+  }
+  // every outcome occurred often
+  CHECK(intact > 10000);
+  CHECK(tension > 10000);
+  CHECK(shear > 10000);
 }
 
 TEST_CASE("tensile ramp breaks the bond at sigma_max (Eq. 8), within one step's increment", "[bonds]") {

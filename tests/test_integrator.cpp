@@ -110,3 +110,19 @@ TEST_CASE("free flight under gravity: velocity Verlet is exact for a constant fo
   CHECK(norm(sim.particles.x[0] - xe) <= 1e-12 * norm(xe));
   CHECK(norm(sim.particles.v[0] - ve) <= 1e-12 * norm(ve));
 }
+
+TEST_CASE("near-unit quaternion normalisation: 1 - e/2 + 3e^2/8 agrees with 1/sqrt(1 + e) to 4e-16 for "
+          "|e| < 1e-5, and is exact beyond",
+          "[integrator]") {
+  // a unit quaternion scaled to |q|^2 = 1 + e for e over the whole range a step can give
+  const Quat u = normalized(Quat{0.3, -0.5, 0.7, 0.2});
+  for (double e : {0.0, 1e-16, -3e-14, 1e-12, -1e-10, 1e-8, -1e-7, 3e-6, -9.9e-6, 1.1e-5, -1e-3, 0.5, 3.0}) {
+    const double s = std::sqrt(1.0 + e);
+    const Quat q{u.w * s, u.x * s, u.y * s, u.z * s};
+    const Quat a = normalized_near_unit(q), b = normalized(q);
+    const double d = std::fabs(a.w - b.w) + std::fabs(a.x - b.x) + std::fabs(a.y - b.y) + std::fabs(a.z - b.z);
+    INFO("e = " << e);
+    CHECK(d < 4e-16 * 4);
+    CHECK(std::fabs(a.w * a.w + a.x * a.x + a.y * a.y + a.z * a.z - 1.0) < 1e-15);
+  }
+}
