@@ -72,11 +72,17 @@ int guarded(const std::function<int()>& f) {
 
 int main(int argc, char** argv) {
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-  // OpenMP threads that spin while they wait make 2 threads many times slower than 1 on a
-  // machine whose cores are shared. libgomp reads the wait policy when it loads, so set a
-  // passive default (unless the user chose one) and start again with it.
-  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("CULM_NO_REEXEC")) {
+  // How OpenMP threads wait between the step's loops. Spinning without bound (libgomp's
+  // active policy) makes 2 threads many times slower than 1 when another process holds a
+  // core; sleeping at once (passive) costs a futex wake of every thread at each loop, about
+  // 10 us on this kind of VM, 4 to 5 loops a step. So: passive with a short spin of 1000
+  // pause iterations (about 20 us) first, enough to bridge the gap between two loops of a
+  // step; oversubscribed teams do not spin at all (libgomp's throttled count is 0 under
+  // passive). libgomp reads both when it loads: set them (unless the user chose either)
+  // and start again.
+  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT") && !std::getenv("CULM_NO_REEXEC")) {
     setenv("OMP_WAIT_POLICY", "passive", 1);
+    setenv("GOMP_SPINCOUNT", "1000", 1);
     setenv("CULM_NO_REEXEC", "1", 1);
     execv("/proc/self/exe", argv);  // returns only on failure: then go on as we are
   }
