@@ -212,8 +212,8 @@ void Simulation::rebuild_neighbours() {
   std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
   for (Index k = 0; k < n; ++k) {
     const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
-    tips[2 * k] = particles.x[k] - a;
-    tips[2 * k + 1] = particles.x[k] + a;
+    tips[k] = particles.x[k] - a;        // layout of integrate_first
+    tips[n + k] = particles.x[k] + a;
   }
   x_ref_.assign(tips);
   build_geometry_candidates();

@@ -28,8 +28,9 @@ CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
 }
 
 /// Step 1: first half kick and drift (Verlet) or drift (Euler). Returns the largest
-/// squared displacement of a capsule's axis end points since tip_ref (2 per particle, at
-/// the last neighbour build): every point of the axis moved at most that much.
+/// squared displacement of a capsule's axis end points since tip_ref (at the last neighbour
+/// build: the first ends of all particles, then the second ends, so that a sphere, whose
+/// ends coincide, reads only the first half): every point of the axis moved at most that much.
 inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme) {
   double maxd2 = 0;
   backend::parallel_reduce("culm::integrate_first", p.n, CULM_LAMBDA(Index k, double& m) {
@@ -59,12 +60,12 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
     const double hl = p.hl(k);
     if (hl == 0) {
       // a sphere: its axis enters no kernel (every use is scaled by hl), one point moves
-      d2 = norm2(p.x(k) - tip_ref(2 * k));
+      d2 = norm2(p.x(k) - tip_ref(k));
     } else {
       const Vec3 ax = particle_axis(p.q(k));
       p.axis(k) = ax;
       const Vec3 a = hl * ax;
-      d2 = max(norm2(p.x(k) - a - tip_ref(2 * k)), norm2(p.x(k) + a - tip_ref(2 * k + 1)));
+      d2 = max(norm2(p.x(k) - a - tip_ref(k)), norm2(p.x(k) + a - tip_ref(p.n + k)));
     }
     if (d2 > m) m = d2;
   }, backend::Max<double>(maxd2));
@@ -234,7 +235,9 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
 }
 
 /// Step 7: second half kick (Verlet) or kick (Euler) of particle k, new angular velocity.
-/// Returns false when its state is not finite or its speed exceeds sqrt(vmax2).
+/// Returns false when its velocities are not finite or its speed exceeds sqrt(vmax2). The
+/// position is not read: it can only turn non-finite by a drift with a velocity this check
+/// has already stopped (the deck's positions are checked finite).
 CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, double vmax2, Index k) {
   using namespace math;
   if (!p.frozen(k)) {
@@ -244,7 +247,7 @@ CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, 
     p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
   }
   const double v2 = norm2(p.v(k));
-  const double s = v2 + norm2(p.x(k)) + norm2(p.w(k));
+  const double s = v2 + norm2(p.w(k));
   return v2 <= vmax2 && s == s && s <= 1e300;
 }
 
