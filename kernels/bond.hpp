@@ -117,10 +117,18 @@ struct BondV2Law {
     const Vec3 n = g.n;
     // Rotate the shear force and bending moment into the new bond plane, keeping their
     // magnitudes (the normal components follow n because they are stored as scalars).
+    // |v| / |w| = 1 / sqrt(1 - e) with e = (v.n)^2 / |v|^2, the square of the sine of the
+    // step's tilt of the bond plane: a step tilts it little, and for e < 1e-5 the series
+    // 1 + e/2 + 3e^2/8 is exact to 5e^3/16 < 3.2e-16 (round-off) without the root.
     auto rotate_in_plane = [&](Vec3 v) {
-      const Vec3 w = v - dot(v, n) * n;
+      const double v2 = norm2(v);
+      if (!(v2 > 0)) return Vec3{0, 0, 0};
+      const double d = dot(v, n);
+      const Vec3 w = v - d * n;
+      const double e = d * d / v2;
+      if (e < 1e-5) return (1.0 + e * (0.5 + 0.375 * e)) * w;
       const double mw2 = norm2(w);
-      return (mw2 > 0) ? sqrt(norm2(v) / mw2) * w : Vec3{0, 0, 0};   // |v| / |w|, one root
+      return (mw2 > 0) ? sqrt(v2 / mw2) * w : Vec3{0, 0, 0};
     };
     s.ft = rotate_in_plane(s.ft);
     s.mt = rotate_in_plane(s.mt);
