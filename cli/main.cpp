@@ -1,6 +1,7 @@
 // culm: the command line. Argument parsing and subcommands only; the work is in core/ and calib/.
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <unistd.h>
 #include <cstdio>
 #include <functional>
@@ -80,7 +81,12 @@ int main(int argc, char** argv) {
   // step; oversubscribed teams do not spin at all (libgomp's throttled count is 0 under
   // passive). libgomp reads both when it loads: set them (unless the user chose either)
   // and start again.
-  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT") && !std::getenv("CULM_NO_REEXEC")) {
+  // Under valgrind /proc/self/exe is valgrind's tool, which refuses to start directly: no
+  // restart there (its preload library names it).
+  const char* preload = std::getenv("LD_PRELOAD");
+  const bool valgrind = preload && std::strstr(preload, "vgpreload");
+  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT") && !std::getenv("CULM_NO_REEXEC") &&
+      !valgrind) {
     setenv("OMP_WAIT_POLICY", "passive", 1);
     setenv("GOMP_SPINCOUNT", "1000", 1);
     setenv("CULM_NO_REEXEC", "1", 1);

@@ -52,12 +52,11 @@ struct ContactGeom {
   double distance = 0;
 };
 
-/// Closest points, normal and overlap of capsules (P1, d1, r1) and (P2, d2, r2).
-/// `hint` is the direction used when the axes intersect (distance 0).
-CULM_INLINE ContactGeom segment_contact(Vec3 P1, Vec3 d1, double r1, Vec3 P2, Vec3 d2, double r2) {
+/// Normal and overlap of round-ended bodies of radii r1, r2 whose axes (directions d1, d2)
+/// come closest at C1 and C2. When the axes intersect (distance 0) the normal is
+/// perpendicular to both axes, or to the one there is.
+CULM_INLINE ContactGeom contact_of_closest(Vec3 C1, Vec3 C2, Vec3 d1, double r1, Vec3 d2, double r2) {
   using namespace math;
-  const SegmentParams p = closest_segment_params(P1, d1, P2, d2);
-  const Vec3 C1 = P1 + p.s * d1, C2 = P2 + p.t * d2;
   const Vec3 D = C2 - C1;
   const double dist = norm(D);
   ContactGeom g;
@@ -76,6 +75,12 @@ CULM_INLINE ContactGeom segment_contact(Vec3 P1, Vec3 d1, double r1, Vec3 P2, Ve
   g.touching = g.overlap > 0.0;
   g.point = C1 + (r1 - 0.5 * g.overlap) * g.normal;
   return g;
+}
+
+/// Closest points, normal and overlap of capsules (P1, d1, r1) and (P2, d2, r2).
+CULM_INLINE ContactGeom segment_contact(Vec3 P1, Vec3 d1, double r1, Vec3 P2, Vec3 d2, double r2) {
+  const SegmentParams p = closest_segment_params(P1, d1, P2, d2);
+  return contact_of_closest(P1 + p.s * d1, P2 + p.t * d2, d1, r1, d2, r2);
 }
 
 /// Axis segment of a capsule centred at x with unit axis `axis` and half straight length hl.

@@ -96,7 +96,12 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
     } else {
       const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
       const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
-      g = segment_contact(si.P, si.d, ri, sj.P, sj.d, rj);
+      const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
+      const Vec3 C1 = si.P + sp.s * si.d, C2 = sj.P + sp.t * sj.d;
+      const double rs = ri + rj;
+      // apart (the common case of a candidate): decided on the squared distance, no root
+      if (norm2(C2 - C1) >= rs * rs) g.touching = false;
+      else g = contact_of_closest(C1, C2, si.d, ri, sj.d, rj);
     }
     if (!g.touching) {
       // a pair that was apart at the last step already holds zero loads and history
@@ -111,8 +116,10 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
     const ContactParams& cp = tab.at(p.world(i), p.type(i), p.type(j));
     const Vec3 ri_arm = g.point - p.x(i), rj_arm = g.point - p.x(j);
     const Vec3 vrel = (p.v(i) + cross(p.w(i), ri_arm)) - (p.v(j) + cross(p.w(j), rj_arm));
-    const double Rstar = ri * rj / (ri + rj);
-    const double mstar = p.mass(i) * p.mass(j) / (p.mass(i) + p.mass(j));
+    // R* = ri rj / (ri + rj) and m* = mi mj / (mi + mj) with one division
+    const double mi = p.mass(i), mj = p.mass(j), rsum = ri + rj, msum = mi + mj;
+    const double inv = 1.0 / (rsum * msum);
+    const double Rstar = ri * rj * msum * inv, mstar = mi * mj * rsum * inv;
     double fnh = 0;
     Vec3 sh = c.shear(k);
     const Vec3 F = Law::force(cp, Rstar, mstar, g.overlap, g.normal, vrel, dt, sh, fnh);
