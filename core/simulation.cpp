@@ -141,29 +141,32 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
       }
     }
   };
-  std::vector<Index> count(static_cast<std::size_t>(n), 0);
-  backend::Index* cnt = count.data();
-  // count and fill are independent per row: parallel over rows on host data (not below two
-  // chunks of rows, where one thread does all the work and the fork/join is pure overhead)
+  // One visit per row: chunks of rows fill their own buffers in parallel (host data; not
+  // below two chunks, where one thread does all the work and the fork/join is pure
+  // overhead), each row sorted by j, then the buffers are joined in row order.
+  constexpr Index kChunk = 256;
+  const Index nchunks = (n + kChunk - 1) / kChunk;
+  std::vector<std::vector<int>> bufs(static_cast<std::size_t>(nchunks));
+  Index* o = off.data();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(dynamic, 256) if (n >= 512)
+#pragma omp parallel for schedule(dynamic, 1) if (nchunks >= 2)
 #endif
-  for (Index i = 0; i < n; ++i) {
-    Index c = 0;
-    visit(i, [&](int) { ++c; });
-    cnt[i] = c;
+  for (Index c = 0; c < nchunks; ++c) {
+    std::vector<int>& b = bufs[static_cast<std::size_t>(c)];
+    b.reserve(static_cast<std::size_t>(8 * kChunk));
+    const Index iend = std::min(n, (c + 1) * kChunk);
+    for (Index i = c * kChunk; i < iend; ++i) {
+      const std::size_t s0 = b.size();
+      visit(i, [&](int j) { b.push_back(j); });
+      std::sort(b.begin() + static_cast<std::ptrdiff_t>(s0), b.end());
+      o[i + 1] = static_cast<Index>(b.size() - s0);   // the row's length, summed below
+    }
   }
-  for (Index i = 0; i < n; ++i) off[i + 1] = off[i] + count[i];
-  nbr.resize(static_cast<std::size_t>(off[n]));
-  int* out = nbr.data();
-  const Index* o = off.data();
-#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-#pragma omp parallel for schedule(dynamic, 256) if (n >= 512)
-#endif
-  for (Index i = 0; i < n; ++i) {
-    Index e = o[i];
-    visit(i, [&](int j) { out[e++] = j; });
-    std::sort(out + o[i], out + o[i + 1]);
+  for (Index i = 0; i < n; ++i) o[i + 1] += o[i];
+  nbr.resize(static_cast<std::size_t>(o[n]));
+  for (Index c = 0; c < nchunks; ++c) {
+    const std::vector<int>& b = bufs[static_cast<std::size_t>(c)];
+    std::copy(b.begin(), b.end(), nbr.begin() + static_cast<std::ptrdiff_t>(o[c * kChunk]));
   }
 }
 }  // namespace
