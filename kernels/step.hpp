@@ -99,7 +99,7 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
       const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
       const Vec3 C1 = si.P + sp.s * si.d, C2 = sj.P + sp.t * sj.d;
       const double rs = ri + rj;
-      // apart (the common case of a candidate): decided on the squared distance, no root
+      // a candidate that is apart is decided on the squared distance, without the root
       if (norm2(C2 - C1) >= rs * rs) g.touching = false;
       else g = contact_of_closest(C1, C2, si.d, ri, sj.d, rj);
     }
