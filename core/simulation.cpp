@@ -232,13 +232,8 @@ void Simulation::build_geometry_candidates() {
   geo_ref_.resize(static_cast<std::size_t>(G));
   std::vector<kernels::GeomDesc> gd(static_cast<std::size_t>(G));
   for (int g = 0; g < G; ++g) {
-    const Geometry& s = geometries[g];
-    geo_ref_[g] = s.displacement(time_);
-    gd[g].kind = s.kind;
-    gd[g].point = s.origin + geo_ref_[g];
-    gd[g].dir = unit(s.dir);
-    gd[g].radius = s.radius;
-    gd[g].half_length = 0.5 * s.length;
+    geo_ref_[g] = geometries[g].displacement(time_);
+    gd[g] = geometry_desc(g);
   }
   const bool have_old = geo_off_.size() == n + 1;
   if (have_old) { geo_off_.to_host(); geo_idx_.to_host(); geo_shear_.to_host(); }
@@ -337,19 +332,21 @@ Index Simulation::create_bonds_by_contact(double factor) {
 
 void Simulation::upload_geometry() {
   const int G = static_cast<int>(geometries.size());
-  for (int g = 0; g < G; ++g) {
-    const Geometry& s = geometries[g];
-    kernels::GeomDesc d;
-    d.kind = s.kind;
-    d.type = s.type;
-    d.point = s.origin + s.displacement(time_);
-    d.dir = unit(s.dir);
-    d.radius = s.radius;
-    d.half_length = 0.5 * s.length;
-    d.velocity = s.velocity_at(time_);
-    geo_desc_[g] = d;
-  }
+  for (int g = 0; g < G; ++g) geo_desc_[g] = geometry_desc(g);
   geo_desc_.to_device();
+}
+
+kernels::GeomDesc Simulation::geometry_desc(int g) const {
+  const Geometry& s = geometries[g];
+  kernels::GeomDesc d;
+  d.kind = s.kind;
+  d.type = s.type;
+  d.point = s.origin + s.displacement(time_);
+  d.dir = unit(s.dir);
+  d.radius = s.radius;
+  d.half_length = 0.5 * s.length;
+  d.velocity = s.velocity_at(time_);
+  return d;
 }
 
 kernels::PairView Simulation::pair_view() {

@@ -140,6 +140,7 @@ class Simulation {
   void sum_geometry_forces();
   void build_bond_incidence();
   void build_geometry_candidates();
+  kernels::GeomDesc geometry_desc(int g) const;   ///< geometry g as the kernels see it at time_
   double geometry_moved() const;
   kernels::GeomView geom_view();
   kernels::PairView pair_view();

@@ -68,9 +68,8 @@ CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, V
 /// bond damping needs them.
 struct BondInertia {
   double mi = 0, mj = 0, inv_Ii = 0, inv_Ij = 0;
-  CULM_INLINE double mstar() const { return mi * mj / (mi + mj); }
-  CULM_INLINE double istar() const { return 1.0 / (inv_Ii + inv_Ij); }   // Ii Ij / (Ii + Ij)
-  /// sqrt(m*) and sqrt(I*) with one division: 1 / ((mi + mj)(1/Ii + 1/Ij)) serves both.
+  /// sqrt(m*) and sqrt(I*), m* = mi mj / (mi + mj) and I* = Ii Ij / (Ii + Ij), with one
+  /// division: 1 / ((mi + mj)(1/Ii + 1/Ij)) serves both.
   CULM_INLINE void sqrt_reduced(double& sm, double& si) const {
     const double s = inv_Ii + inv_Ij, r = 1.0 / ((mi + mj) * s);
     sm = math::sqrt(mi * mj * s * r);

@@ -79,30 +79,20 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
     using namespace math;
     const int i = c.i(k), j = c.j(k);
     const double ri = p.radius(i), rj = p.radius(j);
-    ContactGeom g;
-    if (p.hl(i) == 0 && p.hl(j) == 0) {
-      // sphere-sphere: the axis points are the centres
-      const Vec3 D = p.x(j) - p.x(i);
-      const double d2 = norm2(D), rs = ri + rj;
-      if (d2 >= rs * rs) g.touching = false;
-      else {
-        const double dist = sqrt(d2);
-        g.distance = dist;
-        g.overlap = rs - dist;
-        g.normal = dist > 0 ? D / dist : Vec3{0, 0, 1};
-        g.point = p.x(i) + (ri - 0.5 * g.overlap) * g.normal;
-        g.touching = true;
-      }
-    } else {
+    // the closest axis points: the centres of two spheres, otherwise of the axis segments
+    Vec3 C1 = p.x(i), C2 = p.x(j), di{0, 0, 0}, dj{0, 0, 0};
+    if (p.hl(i) > 0 || p.hl(j) > 0) {
       const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
       const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
       const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
-      const Vec3 C1 = si.P + sp.s * si.d, C2 = sj.P + sp.t * sj.d;
-      const double rs = ri + rj;
-      // a candidate that is apart is decided on the squared distance, without the root
-      if (norm2(C2 - C1) >= rs * rs) g.touching = false;
-      else g = contact_of_closest(C1, C2, si.d, ri, sj.d, rj);
+      C1 = si.P + sp.s * si.d; C2 = sj.P + sp.t * sj.d;
+      di = si.d; dj = sj.d;
     }
+    ContactGeom g;
+    const double rs = ri + rj;
+    // a candidate that is apart is decided on the squared distance, without the root
+    if (norm2(C2 - C1) >= rs * rs) g.touching = false;
+    else g = contact_of_closest(C1, C2, di, ri, dj, rj);
     if (!g.touching) {
       // a pair that was apart at the last step already holds zero loads and history
       if (c.touching(k)) {
