@@ -97,8 +97,11 @@ void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_k
     setup.bond_factor = s.number("contact_radius_factor", 1.1, Range::closed(1.0, 2.0));
     sim.settings.bond_moment_feedback = s.flag("moment_feedback", true);
     sim.settings.bond_damping = s.number("damping", 0.0, Range::closed(0.0, 1.0));
+    sim.settings.bonded_contacts = s.flag("bonded_contacts", true);
     for (const auto& key : s.keys()) {
-      if (key == "creation" || key == "contact_radius_factor" || key == "moment_feedback" || key == "damping") continue;
+      if (key == "creation" || key == "contact_radius_factor" || key == "moment_feedback" || key == "damping" ||
+          key == "bonded_contacts")
+        continue;
       const auto p = pair_of(s, key, sim);
       Section b = s.sub(key);
       BondPairParams bp;

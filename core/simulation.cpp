@@ -72,10 +72,24 @@ TimeStepInfo Simulation::time_step_info() const {
 }
 
 namespace {
+/// Pairs kept out of the contact search: CSR by the first element i of the partners j > i,
+/// each row sorted (empty: none).
+struct PairExclusion {
+  std::vector<Index> off;
+  std::vector<int> j;
+  bool has(Index i, int jj) const {
+    if (off.empty()) return false;
+    for (Index e = off[i]; e < off[i + 1]; ++e)
+      if (j[e] >= jj) return j[e] == jj;
+    return false;
+  }
+};
+
 /// Cell-list candidate search on host data: rows (CSR by i) of j > i in the same world
-/// whose axis segments are closer than r_i + r_j + `extra`, each row sorted by j. Cells
-/// are sized by the bounding spheres, so no pair can be missed.
-void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& off, std::vector<int>& nbr) {
+/// whose axis segments are closer than r_i + r_j + `extra`, and not excluded, each row
+/// sorted by j. Cells are sized by the bounding spheres, so no pair can be missed.
+void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& off, std::vector<int>& nbr,
+                     const PairExclusion& excluded = PairExclusion{}) {
   const Index n = P.size();
   off.assign(static_cast<std::size_t>(n + 1), 0);
   nbr.clear();
@@ -135,6 +149,7 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
               const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
               if (-g.overlap >= extra) continue;
             }
+            if (excluded.has(i, j)) continue;
             emit(j);
           }
         }
@@ -173,10 +188,28 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
 
 void Simulation::rebuild_neighbours() {
   particles.to_host();
+  const Index n = particles.size();
+  PairExclusion excluded;
+  if (!settings.bonded_contacts && bonds.size() > 0) {
+    // the intact bonds are their pairs' only interaction
+    bonds.status.to_host();
+    const Index nb = bonds.size();
+    excluded.off.assign(static_cast<std::size_t>(n + 1), 0);
+    for (Index k = 0; k < nb; ++k)
+      if (bonds.status[k] == kernels::kBondIntact) excluded.off[std::min(bonds.i[k], bonds.j[k]) + 1]++;
+    for (Index i = 0; i < n; ++i) excluded.off[i + 1] += excluded.off[i];
+    excluded.j.resize(static_cast<std::size_t>(excluded.off[n]));
+    std::vector<Index> fill(excluded.off.begin(), excluded.off.end() - 1);
+    for (Index k = 0; k < nb; ++k)
+      if (bonds.status[k] == kernels::kBondIntact)
+        excluded.j[fill[std::min(bonds.i[k], bonds.j[k])]++] = std::max(bonds.i[k], bonds.j[k]);
+    for (Index i = 0; i < n; ++i)
+      std::sort(excluded.j.begin() + excluded.off[i], excluded.j.begin() + excluded.off[i + 1]);
+  }
+  rebuild_due_ = false;
   std::vector<Index> off;
   std::vector<int> nbr;
-  find_candidates(particles, skin_, off, nbr);
-  const Index n = particles.size();
+  find_candidates(particles, skin_, off, nbr, excluded);
   const Index np = static_cast<Index>(nbr.size());
 
   // carry the tangential history over by pair identity (both rows sorted by j)
@@ -446,7 +479,8 @@ void Simulation::step() {
   time_ += dt_;
   ++steps_;
   const int G = static_cast<int>(geometries.size());
-  if (maxd2 > 0.25 * skin_ * skin_ || (G > 0 && geometry_moved() > 0.5 * skin_)) rebuild_neighbours();
+  if (rebuild_due_ || maxd2 > 0.25 * skin_ * skin_ || (G > 0 && geometry_moved() > 0.5 * skin_))
+    rebuild_neighbours();
   upload_geometry();
   phase_.neighbours += clock.lap();
   const int T = tables.ntypes();
@@ -456,7 +490,8 @@ void Simulation::step() {
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
   phase_.pairs += clock.lap();
   kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
-  kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo);
+  // a broken bond's pair joins the contact search at the next step's build
+  if (kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo) && !settings.bonded_contacts) rebuild_due_ = true;
   phase_.bonds += clock.lap();
   const Index bad = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
                                                                    settings.gravity, dt_, scheme,

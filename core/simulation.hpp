@@ -79,6 +79,11 @@ struct Settings {
   double max_speed = 500.0;   ///< a particle faster than this stops the run (exit 3)
   bool bond_moment_feedback = true;
   double bond_damping = 0.0;
+  /// Hertz-Mindlin contacts also between bonded elements where they overlap (EDEM; SPEC
+  /// 3.3). false: an intact bond is the pair's only interaction, as in Yade's cohesive
+  /// contacts and LAMMPS BPM (`overlay/pair no`); the pair joins the contact search at
+  /// the first neighbour build after its bond breaks, which follows at the next step.
+  bool bonded_contacts = true;
 };
 
 /// Time-step bounds that follow from materials and bonds (SPEC 4).
@@ -150,6 +155,7 @@ class Simulation {
   std::int64_t steps_ = 0;
   bool initialized_ = false;
   Index rebuilds_ = 0;
+  bool rebuild_due_ = false;   ///< a bond broke while bonded pairs are kept out of the contact search
   PhaseTimes phase_;
   // neighbour list (half, CSR by first particle) and per-pair history/buffers
   Index pairs_n_ = 0;

@@ -130,10 +130,12 @@ struct BondOptions {
   double damping = 0;
 };
 
-/// Step 5: the incremental bond update and failure check over intact bonds.
+/// Step 5: the incremental bond update and failure check over intact bonds. Returns
+/// whether a bond broke in this step.
 template <class Law>
-void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt) {
-  backend::parallel_for("culm::bonds", b.n, CULM_LAMBDA(Index k) {
+bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt) {
+  int broke = 0;
+  backend::parallel_reduce("culm::bonds", b.n, CULM_LAMBDA(Index k, int& any) {
     if (b.status(k) != kBondIntact) return;
     const int i = b.i(k), j = b.j(k);
     const BondGeom g = bond_geometry(p.x(i), p.axis(i), b.anchor_i(k), p.radius(i),
@@ -146,11 +148,13 @@ void compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
     if (st != kBondIntact) {
       b.status(k) = st;
       b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0};
+      any = 1;
       return;
     }
     b.state(k) = s;
     b.F(k) = out.force_i; b.Ti(k) = out.torque_i;
-  });
+  }, backend::Max<int>(broke));
+  return broke > 0;
 }
 
 /// Step 5b: particle k's gathered load: gravity and its external force, its pairs (as

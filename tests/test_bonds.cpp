@@ -657,3 +657,43 @@ TEST_CASE("no bond breaks while a stalk sample settles on two supports, at the c
                 -Fz / (mass * 9.81));
   }
 }
+
+TEST_CASE("bonded_contacts: an overlapping bonded pair feels Hertz F_n = 4/3 E* sqrt(R*) d^1.5 (SPEC 2, to 1e-9) "
+          "beside its bond when on (EDEM), only its bond when off (Yade, LAMMPS BPM), and the contact from "
+          "the step after the bond breaks",
+          "[bonds]") {
+  const double E = 4e9, nu = 0.3, ri = 1.0e-3, rj = 0.8e-3, delta = 2e-6;
+  const double Estar = E / (2 * (1 - nu * nu)), Rstar = ri * rj / (ri + rj);
+  const double Fhertz = 4.0 / 3.0 * Estar * std::sqrt(Rstar) * std::pow(delta, 1.5);
+  const Vec3 n = unit(Vec3{1, 2, 2});
+  const Vec3 t = unit(culm::math::any_perpendicular(n));
+  for (bool on : {true, false}) {
+    SECTION(on ? "bonded_contacts = true" : "bonded_contacts = false") {
+      Simulation sim;
+      const double Sn = 1e11, St = 4e10, dt = 1e-8;
+      // a slide of 1e-10 m a step (the centre distance changes by 3e-18 m, nothing against
+      // delta) loads the bond to S_t 1e-10 m in shear: twice its strength
+      const double u = 1e-10 / dt;
+      setup_tables(sim, bond_params(Sn, St, 1e30, 0.5 * St * u * dt, 1.0), 1, E, nu);
+      sim.settings.bonded_contacts = on;
+      sim.settings.dt = dt;
+      add_element(sim, Vec3{0, 0, 0}, ri, 0, Vec3{0, 0, 1}, true);
+      add_element(sim, (ri + rj - delta) * n, rj, 0, Vec3{0, 0, 1}, true);
+      REQUIRE(sim.create_bonds_by_contact(1.1) == 1);
+      sim.initialize();
+      set_motion(sim, 1, u * t, Vec3{});
+      CHECK(sim.candidate_pairs() == (on ? 1 : 0));
+      sim.step();
+      sim.particles.to_host();
+      sim.bonds.to_host();
+      REQUIRE(sim.bonds.status[0] == K::kBondBrokenShear);
+      const double fn1 = -dot(sim.particles.f[0], n);   // the normal force on i points away from j
+      if (on) CHECK(fn1 == Approx(Fhertz).epsilon(1e-9));
+      else CHECK(norm(sim.particles.f[0]) == 0.0);
+      sim.step();
+      sim.particles.to_host();
+      CHECK(sim.candidate_pairs() == 1);
+      CHECK(-dot(sim.particles.f[0], n) == Approx(Fhertz).epsilon(1e-9));
+    }
+  }
+}
