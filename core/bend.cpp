@@ -238,8 +238,15 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   };
   const double t0 = wall_time();
   std::int64_t s = 0;
+  const std::int64_t series_every = std::max<std::int64_t>(1, out_every / 10);
   for (s = 1; s <= max_steps; ++s) {
-    sim.step();
+    // Steps after which the particles are read: curve samples (breaks located by the
+    // elements' heights), series and frames. Every other step lets the simulation begin the
+    // next one in its last pass (Simulation::step). The roller force and the time are read
+    // after every step; they stay valid.
+    const bool sample_next = s > settle_steps && (contact_travel >= 0 ? fcount + 1 : 1) >= sample_every;
+    const bool read_after = sample_next || s % series_every == 0 || (w && s % out_every == 0) || s == max_steps;
+    sim.step(read_after);
     const double travel = (sim.time() - rig.settle_time) * rig.speed;
     const double F = sim.geometry_force(gl).z + sim.geometry_force(gr).z;
     if (s > settle_steps) {
@@ -260,7 +267,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
         break;
       }
     }
-    if (s % std::max<std::int64_t>(1, out_every / 10) == 0) series.sample(sim);
+    if (s % series_every == 0) series.sample(sim);
     if (w && s % out_every == 0) write_frame(*w, sim);
     progress.update(s);
   }

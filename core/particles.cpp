@@ -82,7 +82,7 @@ void BondStore::grow(Index cap) {
     a.assign(vec);
   };
   keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(param); keep(state);
-  keep(status); keep(F); keep(Ti);
+  keep(status); keep(F); keep(Ti); keep(Tj);
   cap_ = cap;
 }
 
@@ -100,7 +100,7 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   param[k] = it->second;
   state[k] = kernels::BondState{};
   status[k] = kernels::kBondIntact;
-  F[k] = Vec3{}; Ti[k] = Vec3{};
+  F[k] = Vec3{}; Ti[k] = Vec3{}; Tj[k] = Vec3{};
   return k;
 }
 
@@ -112,9 +112,9 @@ Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {
 
 void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
-  param.to_device(); param_sets.assign(sets_); state.to_device(); status.to_device(); F.to_device(); Ti.to_device();
+  param.to_device(); param_sets.assign(sets_); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
 }
-void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); }
+void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); Tj.to_host(); }
 
 kernels::BondView BondStore::view() {
   kernels::BondView b;
@@ -123,14 +123,14 @@ kernels::BondView BondStore::view() {
   b.i = cut(i.span()); b.j = cut(j.span()); b.type = cut(type.span());
   b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
   b.param = cut(param.span()); b.sets = param_sets.span(); b.state = cut(state.span()); b.status = cut(status.span());
-  b.F = cut(F.span()); b.Ti = cut(Ti.span());
+  b.F = cut(F.span()); b.Ti = cut(Ti.span()); b.Tj = cut(Tj.span());
   return b;
 }
 
 std::size_t BondStore::bytes() const {
   return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + param.bytes() +
          sets_.size() * sizeof(kernels::BondParams) +
-         state.bytes() + status.bytes() + F.bytes() + Ti.bytes();
+         state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes();
 }
 
 void BondStore::count(Index& intact, Index& tension, Index& shear) {

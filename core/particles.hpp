@@ -78,7 +78,7 @@ class BondStore {
   Array<kernels::BondParams> param_sets;   ///< execution-space copy of the sets (to_device)
   Array<kernels::BondState> state;
   Array<unsigned char> status;
-  Array<Vec3> F, Ti;   ///< loads on i of the last step (j's follow from them)
+  Array<Vec3> F, Ti, Tj;   ///< loads of the last step: force on i (j gets -F), torques on i and j
 
   Index size() const { return n_; }
   BondIndex add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p);

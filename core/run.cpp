@@ -151,9 +151,12 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   Progress progress(nsteps, !opt.quiet, "run");
   const double t0 = wall_time();
   for (std::int64_t s = 1; s <= nsteps; ++s) {
-    sim.step();
-    if (s % series_every == 0 || s == nsteps) series.sample(sim);
-    if (w && (s % every == 0 || s == nsteps)) write_frame(*w, sim);
+    const bool sample = s % series_every == 0 || s == nsteps;
+    const bool frame = w && (s % every == 0 || s == nsteps);
+    // the steps after which nothing reads the particles let the next one begin in their last pass
+    sim.step(sample || frame);
+    if (sample) series.sample(sim);
+    if (frame) write_frame(*w, sim);
     progress.update(s);
   }
   const double wall = wall_time() - t0;

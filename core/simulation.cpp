@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <sstream>
 
 namespace culm {
@@ -436,6 +437,7 @@ void Simulation::initialize() {
   geo_off_.resize(0);
   geo_pf_.assign(std::vector<Vec3>(static_cast<std::size_t>(((n + kernels::kSensorBlock - 1) / kernels::kSensorBlock) * G)));
   geo_force_.assign(static_cast<std::size_t>(G), Vec3{});
+  bad_blk_.assign(std::vector<Index>(static_cast<std::size_t>((n + kernels::kSensorBlock - 1) / kernels::kSensorBlock), 0));
   particles.shrink_to_fit();
   bonds.shrink_to_fit();
   for (Index k = 0; k < n; ++k) particles.axis[k] = kernels::particle_axis(particles.q[k]);
@@ -450,9 +452,11 @@ void Simulation::initialize() {
   kernels::ParticleView p = particles.view();
   kernels::TableView tab{T, contact_table_.span()};
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
+  ahead_ = false;
   kernels::finish_step<kernels::HertzMindlinLaw>(p, pair_view(), bonds.view(), incidence_view(), geom_view(), tab,
                                                  settings.gravity, 0.0, scheme_of(settings.integrator),
-                                                 settings.max_speed, false);
+                                                 settings.max_speed, kernels::Finish::Store, x_ref_.span(),
+                                                 bad_blk_.span());
 }
 
 namespace {
@@ -469,12 +473,14 @@ struct PhaseClock {
 };
 }  // namespace
 
-void Simulation::step() {
+void Simulation::step(bool read_after) {
   if (!initialized_) initialize();
   PhaseClock clock;
   kernels::ParticleView p = particles.view();
   const kernels::Scheme scheme = scheme_of(settings.integrator);
-  const double maxd2 = kernels::integrate_first(p, x_ref_.span(), dt_, scheme);
+  // the start of this step may have been done by the last step's final pass
+  const double maxd2 = ahead_ ? ahead_maxd2_ : kernels::integrate_first(p, x_ref_.span(), dt_, scheme);
+  ahead_ = false;
   phase_.integrate += clock.lap();
   time_ += dt_;
   ++steps_;
@@ -493,13 +499,17 @@ void Simulation::step() {
   // a broken bond's pair joins the contact search at the next step's build
   if (kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo) && !settings.bonded_contacts) rebuild_due_ = true;
   phase_.bonds += clock.lap();
-  const Index bad = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
-                                                                   settings.gravity, dt_, scheme,
-                                                                   settings.max_speed, true);
+  const kernels::Finish mode = read_after ? kernels::Finish::Kick : kernels::Finish::KickStart;
+  const double fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
+                                                                    settings.gravity, dt_, scheme, settings.max_speed,
+                                                                    mode, x_ref_.span(), bad_blk_.span());
   if (G > 0) sum_geometry_forces();
   phase_.finish += clock.lap();
-  if (bad > 0) {
+  if (fin == std::numeric_limits<double>::infinity()) {
     particles.to_host();
+    bad_blk_.to_host();
+    Index bad = 0;
+    for (Index e = 0; e < bad_blk_.size(); ++e) bad = std::max(bad, bad_blk_[e]);
     const Index k = bad - 1;
     const Vec3 v = particles.v[k];
     std::ostringstream os;
@@ -509,6 +519,10 @@ void Simulation::step() {
        << " s is probably too large for the contact or bond stiffness: try a smaller simulation.dt_fraction "
           "or simulation.dt, and check for initial overlaps.";
     throw NumericalError(os.str());
+  }
+  if (!read_after) {
+    ahead_ = true;
+    ahead_maxd2_ = fin;
   }
 }
 
@@ -533,6 +547,7 @@ Index Simulation::touching_pairs() {
 }
 
 double Simulation::kinetic_energy() {
+  if (ahead_) throw std::logic_error("kinetic_energy() after step(false): the particles are half a step ahead");
   kernels::ParticleView p = particles.view();
   return backend::deterministic_sum<double>("culm::kinetic_energy", p.n, [&](Index k) {
     return 0.5 * p.mass(k) * norm2(p.v(k)) + 0.5 * dot(p.w(k), p.L(k));
@@ -544,7 +559,7 @@ std::size_t Simulation::bytes() const {
          pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + rev_off_.bytes() +
          rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
          geo_idx_.bytes() + geo_shear_.bytes() +
-         geo_pf_.bytes();
+         geo_pf_.bytes() + bad_blk_.bytes();
 }
 
 std::vector<std::pair<int, int>> Simulation::candidate_list() {

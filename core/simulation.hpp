@@ -105,8 +105,14 @@ class Simulation {
   /// Computes dt (or checks a given one against the bound: std::invalid_argument),
   /// copies to the execution space and builds the neighbour list. Call once before step().
   void initialize();
-  /// Advance one time step.
-  void step();
+  /// Advance one time step. read_after = false promises that the caller will neither read
+  /// nor change the particle state (sim.particles, kinetic_energy()) before the next
+  /// step(): this step's last pass then also does the next step's first half kick and drift
+  /// (one pass over the particles instead of two, results bitwise the same). time(),
+  /// geometry_force(), the bonds and the pair counts stay valid.
+  void step(bool read_after = true);
+  /// True after step(false): the particles are already half a step further (kicked, drifted).
+  bool state_ahead() const { return ahead_; }
   /// Rayleigh and bond time-step bounds of the current content.
   TimeStepInfo time_step_info() const;
 
@@ -155,7 +161,9 @@ class Simulation {
   std::int64_t steps_ = 0;
   bool initialized_ = false;
   Index rebuilds_ = 0;
-  bool rebuild_due_ = false;   ///< a bond broke while bonded pairs are kept out of the contact search
+  bool rebuild_due_ = false;
+  bool ahead_ = false;          ///< the next step's start is done (step(false))
+  double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build   ///< a bond broke while bonded pairs are kept out of the contact search
   PhaseTimes phase_;
   // neighbour list (half, CSR by first particle) and per-pair history/buffers
   Index pairs_n_ = 0;
@@ -164,6 +172,7 @@ class Simulation {
   Array<unsigned char> touching_;
   Array<Index> pair_off_, rev_off_, rev_pair_, bond_off_, bond_idx_;
   Array<Vec3> x_ref_;
+  Array<Index> bad_blk_;        // per sensor block: 1 + the last particle that went wrong
   // geometry
   Array<kernels::GeomDesc> geo_desc_;
   Array<Index> geo_off_;        // geometry candidates, CSR by particle (built with the pairs)

@@ -5,6 +5,8 @@
 /// candidate pairs, bonds over bonds, the gather that sums every particle's pair and bond
 /// loads in a fixed order (no atomics: results do not depend on the thread count), and
 /// geometry contacts over particles, which add their loads last.
+#include <limits>
+
 #include "backends/backend.hpp"
 #include "kernels/capsule.hpp"
 #include "kernels/integrator.hpp"
@@ -27,46 +29,50 @@ CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
   return !(norm2(d - along * G.dir) > lim * lim);
 }
 
-/// Step 1: first half kick and drift (Verlet) or drift (Euler). Returns the largest
-/// squared displacement of a capsule's axis end points since tip_ref (at the last neighbour
-/// build: the first ends of all particles, then the second ends, so that a sphere, whose
-/// ends coincide, reads only the first half): every point of the axis moved at most that much.
+/// Step 1 for particle k: first half kick with its load F, T and drift (Verlet), or drift
+/// (Euler). Returns the squared displacement of its axis end points since tip_ref (at the
+/// last neighbour build: the first ends of all particles, then the second ends, so that a
+/// sphere, whose ends coincide, reads only the first half): every point of the axis moved
+/// at most that much.
+CULM_INLINE double start_particle(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme, Index k,
+                                  Vec3 F, Vec3 T) {
+  using namespace math;
+  if (p.frozen(k)) {
+    p.x(k) += dt * p.v(k);
+    p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+  } else if (scheme == Scheme::Verlet) {
+    const double h = 0.5 * dt / p.mass(k);
+    p.v(k) += h * F;
+    p.L(k) += (0.5 * dt) * T;
+    p.x(k) += dt * p.v(k);
+    const Vec3 ii = p.inv_inertia(k);
+    if (ii.x == ii.z) {
+      // isotropic body (a sphere): omega does not depend on the orientation, no Richardson
+      p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
+      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+    } else {
+      p.q(k) = richardson(p.q(k), p.L(k), ii, dt);
+      p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
+    }
+  } else {
+    p.x(k) += dt * p.v(k);
+    p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+  }
+  const double hl = p.hl(k);
+  // a sphere: its axis enters no kernel (every use is scaled by hl), one point moves
+  if (hl == 0) return norm2(p.x(k) - tip_ref(k));
+  const Vec3 ax = particle_axis(p.q(k));
+  p.axis(k) = ax;
+  const Vec3 a = hl * ax;
+  return max(norm2(p.x(k) - a - tip_ref(k)), norm2(p.x(k) + a - tip_ref(p.n + k)));
+}
+
+/// Step 1 over all particles with the loads of the last step (p.f, p.t). Returns the
+/// largest squared displacement since the last neighbour build (start_particle).
 inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme) {
   double maxd2 = 0;
   backend::parallel_reduce("culm::integrate_first", p.n, CULM_LAMBDA(Index k, double& m) {
-    using namespace math;
-    if (p.frozen(k)) {
-      p.x(k) += dt * p.v(k);
-      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
-    } else if (scheme == Scheme::Verlet) {
-      const double h = 0.5 * dt / p.mass(k);
-      p.v(k) += h * p.f(k);
-      p.L(k) += (0.5 * dt) * p.t(k);
-      p.x(k) += dt * p.v(k);
-      const Vec3 ii = p.inv_inertia(k);
-      if (ii.x == ii.z) {
-        // isotropic body (a sphere): omega does not depend on the orientation, no Richardson
-        p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
-        p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
-      } else {
-        p.q(k) = richardson(p.q(k), p.L(k), ii, dt);
-        p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
-      }
-    } else {
-      p.x(k) += dt * p.v(k);
-      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
-    }
-    double d2;
-    const double hl = p.hl(k);
-    if (hl == 0) {
-      // a sphere: its axis enters no kernel (every use is scaled by hl), one point moves
-      d2 = norm2(p.x(k) - tip_ref(k));
-    } else {
-      const Vec3 ax = particle_axis(p.q(k));
-      p.axis(k) = ax;
-      const Vec3 a = hl * ax;
-      d2 = max(norm2(p.x(k) - a - tip_ref(k)), norm2(p.x(k) + a - tip_ref(p.n + k)));
-    }
+    const double d2 = start_particle(p, tip_ref, dt, scheme, k, p.f(k), p.t(k));
     if (d2 > m) m = d2;
   }, backend::Max<double>(maxd2));
   return maxd2;
@@ -147,12 +153,12 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
                                          p.w(j), dt, opt.moment_feedback, opt.damping, inertia, out);
     if (st != kBondIntact) {
       b.status(k) = st;
-      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0};
+      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0}; b.Tj(k) = Vec3{0, 0, 0};
       any = 1;
       return;
     }
     b.state(k) = s;
-    b.F(k) = out.force_i; b.Ti(k) = out.torque_i;
+    b.F(k) = out.force_i; b.Ti(k) = out.torque_i; b.Tj(k) = out.torque_j;
   }, backend::Max<int>(broke));
   return broke > 0;
 }
@@ -168,12 +174,12 @@ CULM_INLINE void gather_particle(const ParticleView& p, const PairView& c, const
     const Index m = inc.rev_pair(e);
     F -= c.F(m); T += c.Tj(m);
   }
+  // only k's own loads are read, no other particle's state: the pass that gathers can
+  // also begin the next step (finish_step with a fused start)
   for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
     const Index m = inc.bond_idx(e);
-    // j's torque from i's: T_i + T_j = (c - x_i) x F + (c - x_j) x (-F) = (x_j - x_i) x F,
-    // the moments cancelling, so the bond stores one torque
     if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
-    else { F -= b.F(m); T += math::cross(p.x(k) - p.x(b.i(m)), b.F(m)) - b.Ti(m); }
+    else { F -= b.F(m); T += b.Tj(m); }
   }
   Fout = F;
   Tout = T;
@@ -235,16 +241,17 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
   }
 }
 
-/// Step 7: second half kick (Verlet) or kick (Euler) of particle k, new angular velocity.
-/// Returns false when its velocities are not finite or its speed exceeds sqrt(vmax2). The
-/// position is not read: it can only turn non-finite by a drift with a velocity this check
-/// has already stopped (the deck's positions are checked finite).
-CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, double vmax2, Index k) {
+/// Step 7: second half kick (Verlet) or kick (Euler) of particle k with its load F, T, new
+/// angular velocity. Returns false when its velocities are not finite or its speed exceeds
+/// sqrt(vmax2). The position is not read: it can only turn non-finite by a drift with a
+/// velocity this check has already stopped (the deck's positions are checked finite).
+CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, double vmax2, Index k, Vec3 F,
+                               Vec3 T) {
   using namespace math;
   if (!p.frozen(k)) {
     const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
-    p.v(k) += (h / p.mass(k)) * p.f(k);
-    p.L(k) += h * p.t(k);
+    p.v(k) += (h / p.mass(k)) * F;
+    p.L(k) += h * T;
     p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
   }
   const double v2 = norm2(p.v(k));
@@ -252,22 +259,34 @@ CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, 
   return v2 <= vmax2 && s == s && s <= 1e300;
 }
 
+/// What finish_step does after the gather.
+enum class Finish {
+  Store,      ///< store the loads (p.f, p.t) only: the loads at t = 0
+  Kick,       ///< store the loads, second half kick
+  KickStart,  ///< second half kick, then the next step's first half kick and drift
+              ///< (start_particle) with the same loads in registers: one pass over the
+              ///< particles instead of two; p.f, p.t are not written
+};
+
 /// Steps 5b to 7 in one pass over the particles, a block of kSensorBlock at a time: the
 /// gather (pairs, bonds), then the geometry contacts added last (the gather's fixed order,
-/// so results do not depend on the thread count), then, when `kick`, the second half kick.
-/// The geometry sensor rows are per block, summed in order by the caller. Returns 1 + the
-/// largest index of a particle whose state is not finite or whose speed exceeds vmax (0
-/// when all are fine).
+/// so results do not depend on the thread count), then the second half kick and, with
+/// KickStart, the next step's start. The gather reads no other particle's state, so a
+/// particle can move on while others are still gathered. The geometry sensor rows are per
+/// block, summed in order by the caller. Returns the largest squared displacement of the
+/// fused start (0 without), or infinity when a particle's state is not finite or its speed
+/// exceeds vmax: then bad(blk) holds 1 + the largest such index of each block that had one.
 template <class Law>
-Index finish_step(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
-                  const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme,
-                  double vmax, bool kick) {
+double finish_step(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
+                   const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme, double vmax,
+                   Finish mode, Span<Vec3> tip_ref, Span<Index> bad) {
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
   const double vmax2 = vmax * vmax;
-  Index bad = 0;
-  backend::parallel_reduce("culm::finish_step", nb, CULM_LAMBDA(Index blk, Index& worst) {
+  double maxd2 = 0;
+  backend::parallel_reduce("culm::finish_step", nb, CULM_LAMBDA(Index blk, double& m) {
     for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
     const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
+    Index worst = 0;
     for (Index k = blk * kSensorBlock; k < iend; ++k) {
       Vec3 F, T;
       gather_particle(p, c, b, inc, gravity, k, F, T);
@@ -277,12 +296,20 @@ Index finish_step(const ParticleView& p, const PairView& c, const BondView& b, c
         F += Fg;
         T += Tg;
       }
-      p.f(k) = F;
-      p.t(k) = T;
-      if (kick && !kick_particle(p, dt, scheme, vmax2, k) && k + 1 > worst) worst = k + 1;
+      if (mode != Finish::KickStart) { p.f(k) = F; p.t(k) = T; }
+      if (mode == Finish::Store) continue;
+      if (!kick_particle(p, dt, scheme, vmax2, k, F, T)) worst = k + 1;
+      if (mode == Finish::KickStart) {
+        const double d2 = start_particle(p, tip_ref, dt, scheme, k, F, T);
+        if (d2 > m) m = d2;
+      }
     }
-  }, backend::Max<Index>(bad), kSensorBlock);
-  return bad;
+    if (worst > 0) {
+      bad(blk) = worst;
+      m = std::numeric_limits<double>::infinity();
+    }
+  }, backend::Max<double>(maxd2), kSensorBlock);
+  return maxd2;
 }
 
 }  // namespace culm::kernels

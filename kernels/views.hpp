@@ -51,7 +51,7 @@ struct BondView {
   Span<BondParams> sets;      ///< the distinct parameter sets
   Span<BondState> state;
   Span<unsigned char> status;
-  Span<Vec3> F, Ti;   ///< loads on i; j gets -F and (x_j - x_i) x F - Ti (gather)
+  Span<Vec3> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.

@@ -22,8 +22,10 @@ namespace {
 struct State {
   std::vector<Vec3> x, v, w, L;
   std::vector<Quat> q;
-  Index rebuilds = 0, touching = 0, pairs = 0;
+  Index rebuilds = 0, touching = 0, pairs = 0, broken = 0;
+  std::vector<double> bond_fn;
 };
+Index s_bonds_created = 0;
 
 bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
 template <class V>
@@ -35,7 +37,10 @@ bool same(const V& a, const V& b) {
 /// layers of spheres (r = 1 mm on a 2.15 mm square grid) alternating with layers of
 /// capsules lying along x (tip gaps 0.15 mm), so every element starts within the skin of
 /// its neighbours, with random velocities and spins.
-State settle(int threads, int steps) {
+/// read_every > 1: only every read_every-th step (and the last) is declared read, the others
+/// fuse the next step's start into their last pass (Simulation::step(false)). bonded: bonds
+/// between all neighbours within the creation rule (weak: some break).
+State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
   const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
@@ -62,11 +67,22 @@ State settle(int threads, int steps) {
         sim.particles.add(capsules ? T::capsule(sim, 0, x, Vec3{1, 0, 0}, r, 2 * p - 0.15e-3, v, w)
                                    : T::sphere(sim, 0, x, r, v, w));
       }
+  if (bonded) {
+    sim.tables.set_bond(0, 0, 0, BondPairParams{2e10, 8e9, 1e5, 1e5, 0.8, true});
+    s_bonds_created = sim.create_bonds_by_contact(1.1);
+  }
   sim.initialize();
   State s;
-  for (int i = 0; i < steps; ++i) {
-    sim.step();
+  for (int i = 1; i <= steps; ++i) {
+    sim.step(i % read_every == 0 || i == steps);
     s.touching = std::max(s.touching, sim.touching_pairs());
+  }
+  if (bonded) {
+    Index intact, ten, sh;
+    sim.bonds.count(intact, ten, sh);
+    s.broken = ten + sh;
+    sim.bonds.to_host();
+    for (Index k = 0; k < sim.bonds.size(); ++k) s.bond_fn.push_back(sim.bonds.state[k].fn);
   }
   sim.particles.to_host();
   const ParticleStore& P = sim.particles;
@@ -102,6 +118,52 @@ TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bi
   CHECK(same(b.v, c.v));
   CHECK(same(b.q, c.q));
   CHECK(same(b.w, c.w));
+}
+
+TEST_CASE("a step that fuses the next step's start into its last pass (step(false)) gives the bitwise state of "
+          "separate passes, with contacts, walls, bonds (some breaking) and rebuilds, at 1 and 2 threads",
+          "[determinism]") {
+  for (bool bonded : {false, true}) {
+    const int steps = bonded ? 400 : 120;
+    const State a = settle(1, steps, 1, bonded);
+    const State b = settle(1, steps, 7, bonded);
+    const State c = settle(2, steps, 1000, bonded);
+    INFO((bonded ? "bonded" : "unbonded") << ": rebuilds " << a.rebuilds << ", max touching " << a.touching
+         << ", bonds " << s_bonds_created << ", broken " << a.broken);
+    CHECK(a.rebuilds >= 2);
+    // the contacts of the unbonded bed; the bonded one holds together long enough for none
+    if (!bonded) CHECK(a.touching > 100);
+    if (bonded) {
+      CHECK(s_bonds_created > 1000);
+      CHECK(a.broken > 10);
+      CHECK(a.broken < s_bonds_created);
+      CHECK(a.broken == b.broken);
+      CHECK(same(a.bond_fn, b.bond_fn));
+      CHECK(same(a.bond_fn, c.bond_fn));
+    }
+    CHECK(same(a.x, b.x));
+    CHECK(same(a.v, b.v));
+    CHECK(same(a.q, b.q));
+    CHECK(same(a.w, b.w));
+    CHECK(same(a.L, b.L));
+    CHECK(same(a.x, c.x));
+    CHECK(same(a.v, c.v));
+    CHECK(same(a.w, c.w));
+  }
+}
+
+TEST_CASE("kinetic_energy() after step(false) refuses: the particles are half a step ahead", "[determinism]") {
+  const Material grain{"grain", 1.0e7, 0.3, 1000.0};
+  Simulation sim;
+  T::setup_tables(sim, {grain}, T::coefficients(0.4, 0.5, 0.05));
+  sim.particles.add(T::sphere(sim, 0, Vec3{0, 0, 0}, 1e-3, Vec3{1, 0, 0}, Vec3{}));
+  sim.initialize();
+  sim.step(false);
+  CHECK(sim.state_ahead());
+  CHECK_THROWS_AS(sim.kinetic_energy(), std::logic_error);
+  sim.step();
+  CHECK_FALSE(sim.state_ahead());
+  CHECK(sim.kinetic_energy() > 0);
 }
 
 TEST_CASE("determinism through the CLI: culm run examples/settle.toml --threads 1 and 2 write identical frames and series",
