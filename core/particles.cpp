@@ -110,6 +110,18 @@ Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {
   return P.x[e] + s * math::rotate(P.q[e], Vec3{0, 0, 1});
 }
 
+void BondStore::derive_damping(const ParticleStore& P, bool on) {
+  const Index n = on ? n_ : 0;
+  std::vector<double> sm(static_cast<std::size_t>(n)), si(static_cast<std::size_t>(n));
+  for (Index k = 0; k < n; ++k) {
+    const int a = i[k], b = j[k];
+    const kernels::BondInertia in{P.mass[a], P.mass[b], P.inv_inertia[a].x, P.inv_inertia[b].x};
+    in.sqrt_reduced(sm[k], si[k]);
+  }
+  sqrt_mstar.assign(sm);
+  sqrt_istar.assign(si);
+}
+
 void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
   param.to_device(); param_sets.assign(sets_); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
@@ -124,13 +136,15 @@ kernels::BondView BondStore::view() {
   b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
   b.param = cut(param.span()); b.sets = param_sets.span(); b.state = cut(state.span()); b.status = cut(status.span());
   b.F = cut(F.span()); b.Ti = cut(Ti.span()); b.Tj = cut(Tj.span());
+  b.sqrt_mstar = sqrt_mstar.span(); b.sqrt_istar = sqrt_istar.span();
   return b;
 }
 
 std::size_t BondStore::bytes() const {
   return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + param.bytes() +
          sets_.size() * sizeof(kernels::BondParams) +
-         state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes();
+         state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes() + sqrt_mstar.bytes() +
+         sqrt_istar.bytes();
 }
 
 void BondStore::count(Index& intact, Index& tension, Index& shear) {

@@ -79,6 +79,9 @@ class BondStore {
   Array<kernels::BondState> state;
   Array<unsigned char> status;
   Array<Vec3> F, Ti, Tj;   ///< loads of the last step: force on i (j gets -F), torques on i and j
+  /// sqrt(m*) and sqrt(I*) of each bond's pair for the optional bond dashpot (constant:
+  /// masses do not change), derived by derive_damping; empty while the dashpot is off.
+  Array<double> sqrt_mstar, sqrt_istar;
 
   Index size() const { return n_; }
   BondIndex add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p);
@@ -87,6 +90,9 @@ class BondStore {
   /// World position of the anchor of bond k on its element i (side 0) or j (side 1), host.
   Vec3 anchor_point(Index k, int side, const ParticleStore& P) const;
   void shrink_to_fit() { if (cap_ > n_) grow(n_); }
+  /// Fill (on) or release (off) sqrt_mstar, sqrt_istar from the particles' masses and
+  /// transverse inertias, and copy them to the execution space.
+  void derive_damping(const ParticleStore& P, bool on);
   void to_device();
   void to_host();
   kernels::BondView view();

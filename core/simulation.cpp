@@ -443,6 +443,7 @@ void Simulation::initialize() {
   for (Index k = 0; k < n; ++k) particles.axis[k] = kernels::particle_axis(particles.q[k]);
   particles.to_device();
   bonds.to_device();
+  bonds.derive_damping(particles, settings.bond_damping > 0);
   build_bond_incidence();
   pairs_n_ = 0;
   rebuild_neighbours();

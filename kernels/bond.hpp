@@ -64,8 +64,8 @@ CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, V
   return g;
 }
 
-/// The two bodies' masses and transverse inverse moments, reduced only where the optional
-/// bond damping needs them.
+/// The two bodies' masses and transverse inverse moments, reduced once per bond where the
+/// optional bond damping needs them (BondStore::derive_damping).
 struct BondInertia {
   double mi = 0, mj = 0, inv_Ii = 0, inv_Ij = 0;
   /// sqrt(m*) and sqrt(I*), m* = mi mj / (mi + mj) and I* = Ii Ij / (Ii + Ij), with one
@@ -111,7 +111,7 @@ struct BondV2Law {
   CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
                                           Vec3 xi, Vec3 vi, Vec3 wi, Vec3 xj, Vec3 vj, Vec3 wj,
                                           double dt, bool moment_feedback, double damping_ratio,
-                                          const BondInertia& inertia, BondLoads& out) {
+                                          double sqrt_mstar, double sqrt_istar, BondLoads& out) {
     using namespace math;
     const Vec3 n = g.n;
     // Rotate the shear force and bending moment into the new bond plane, keeping their
@@ -158,9 +158,7 @@ struct BondV2Law {
     if (damping_ratio > 0) {
       // critical-damping-ratio dashpot per channel, 2 zeta sqrt(m* k) (optional; EDEM
       // documents none)
-      double sm, si;
-      inertia.sqrt_reduced(sm, si);
-      const double cm = -2.0 * damping_ratio * sm, ci = -2.0 * damping_ratio * si;
+      const double cm = -2.0 * damping_ratio * sqrt_mstar, ci = -2.0 * damping_ratio * sqrt_istar;
       F += (cm * p.sqrt_kn * vn) * n + (cm * p.sqrt_kt) * vt;
       M += (ci * p.sqrt_ktw * wn) * n + (ci * p.sqrt_kb) * wt;
     }

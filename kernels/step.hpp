@@ -146,11 +146,11 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
     const int i = b.i(k), j = b.j(k);
     const BondGeom g = bond_geometry(p.x(i), p.axis(i), b.anchor_i(k), p.radius(i),
                                      p.x(j), p.axis(j), b.anchor_j(k), p.radius(j));
-    const BondInertia inertia{p.mass(i), p.mass(j), p.inv_inertia(i).x, p.inv_inertia(j).x};
+    const double sm = opt.damping > 0 ? b.sqrt_mstar(k) : 0.0, si = opt.damping > 0 ? b.sqrt_istar(k) : 0.0;
     BondLoads out;
     BondState s = b.state(k);
     const unsigned char st = Law::update(b.sets(b.param(k)), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
-                                         p.w(j), dt, opt.moment_feedback, opt.damping, inertia, out);
+                                         p.w(j), dt, opt.moment_feedback, opt.damping, sm, si, out);
     if (st != kBondIntact) {
       b.status(k) = st;
       b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0}; b.Tj(k) = Vec3{0, 0, 0};

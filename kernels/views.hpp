@@ -52,6 +52,7 @@ struct BondView {
   Span<BondState> state;
   Span<unsigned char> status;
   Span<Vec3> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres
+  Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.
