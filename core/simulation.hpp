@@ -161,9 +161,9 @@ class Simulation {
   std::int64_t steps_ = 0;
   bool initialized_ = false;
   Index rebuilds_ = 0;
-  bool rebuild_due_ = false;
+  bool rebuild_due_ = false;    ///< a bond broke while bonded pairs are kept out of the contact search
   bool ahead_ = false;          ///< the next step's start is done (step(false))
-  double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build   ///< a bond broke while bonded pairs are kept out of the contact search
+  double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build
   PhaseTimes phase_;
   // neighbour list (half, CSR by first particle) and per-pair history/buffers
   Index pairs_n_ = 0;

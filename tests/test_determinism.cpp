@@ -22,10 +22,9 @@ namespace {
 struct State {
   std::vector<Vec3> x, v, w, L;
   std::vector<Quat> q;
-  Index rebuilds = 0, touching = 0, pairs = 0, broken = 0;
+  Index rebuilds = 0, touching = 0, pairs = 0, bonds = 0, broken = 0;
   std::vector<double> bond_fn;
 };
-Index s_bonds_created = 0;
 
 bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
 template <class V>
@@ -69,10 +68,11 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
       }
   if (bonded) {
     sim.tables.set_bond(0, 0, 0, BondPairParams{2e10, 8e9, 1e5, 1e5, 0.8, true});
-    s_bonds_created = sim.create_bonds_by_contact(1.1);
+    sim.create_bonds_by_contact(1.1);
   }
   sim.initialize();
   State s;
+  s.bonds = sim.bonds.size();
   for (int i = 1; i <= steps; ++i) {
     sim.step(i % read_every == 0 || i == steps);
     s.touching = std::max(s.touching, sim.touching_pairs());
@@ -129,14 +129,14 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
     const State b = settle(1, steps, 7, bonded);
     const State c = settle(2, steps, 1000, bonded);
     INFO((bonded ? "bonded" : "unbonded") << ": rebuilds " << a.rebuilds << ", max touching " << a.touching
-         << ", bonds " << s_bonds_created << ", broken " << a.broken);
+         << ", bonds " << a.bonds << ", broken " << a.broken);
     CHECK(a.rebuilds >= 2);
     // the contacts of the unbonded bed; the bonded one holds together long enough for none
     if (!bonded) CHECK(a.touching > 100);
     if (bonded) {
-      CHECK(s_bonds_created > 1000);
+      CHECK(a.bonds > 1000);
       CHECK(a.broken > 10);
-      CHECK(a.broken < s_bonds_created);
+      CHECK(a.broken < a.bonds);
       CHECK(a.broken == b.broken);
       CHECK(same(a.bond_fn, b.bond_fn));
       CHECK(same(a.bond_fn, c.bond_fn));
