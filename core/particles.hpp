@@ -80,7 +80,8 @@ class BondStore {
   Array<unsigned char> status;
   Array<Vec3> F, Ti, Tj;   ///< loads of the last step: force on i (j gets -F), torques on i and j
   /// sqrt(m*) and sqrt(I*) of each bond's pair for the optional bond dashpot (constant:
-  /// masses do not change), derived by derive_damping; empty while the dashpot is off.
+  /// masses do not change), derived by derive_damping at the first step with the dashpot
+  /// on; empty until then.
   Array<double> sqrt_mstar, sqrt_istar;
 
   Index size() const { return n_; }

@@ -443,7 +443,6 @@ void Simulation::initialize() {
   for (Index k = 0; k < n; ++k) particles.axis[k] = kernels::particle_axis(particles.q[k]);
   particles.to_device();
   bonds.to_device();
-  bonds.derive_damping(particles, settings.bond_damping > 0);
   build_bond_incidence();
   pairs_n_ = 0;
   rebuild_neighbours();
@@ -493,6 +492,8 @@ void Simulation::step(bool read_after) {
   const int T = tables.ntypes();
   kernels::TableView tab{T, contact_table_.span()};
   const kernels::PairView c = pair_view();
+  // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
+  if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
   const kernels::BondView b = bonds.view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
   phase_.pairs += clock.lap();
