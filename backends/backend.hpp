@@ -91,13 +91,105 @@ inline void fence() {
 /// sample and the 11-ring tube run faster on one thread).
 constexpr Index kParallelMin = 1024;
 
+/// How one loop's index range is split among the host threads: contiguous stretches, one
+/// per thread (each thread keeps the same data from step to step, unlike dynamic
+/// scheduling), whose boundaries are refitted after every run of the loop to the time each
+/// thread took, so that every thread finishes together. A stretch of costly items (the
+/// touching pairs at the bottom of a bed) or a slower core then gets fewer items. Which
+/// thread runs an item never changes what the item computes, so results do not depend on
+/// the split. Used by the OpenMP backend; serial runs and Kokkos ignore it. One per loop
+/// of a simulation; not shared between loops that run at the same time.
+class Balance {
+ public:
+  static constexpr int kMaxThreads = 64;
+  /// Share of the range of thread k (of the threads of the last split), for reports.
+  double share(int k) const { return k < p_ ? cut_[k + 1] - cut_[k] : 0.0; }
+  int threads() const { return p_; }
+  /// Make the split one for p threads (even when it is new or was for another count).
+  void prepare(int p) {
+    if (p == p_ || p < 1 || p > kMaxThreads) return;
+    p_ = p;
+    for (int k = 0; k <= p; ++k) cut_[k] = static_cast<double>(k) / p;
+  }
+  /// Thread k's items [b, e) of n (adjacent threads meet: no gap, no overlap).
+  void range(int k, Index n, Index& b, Index& e) const { b = at(k, n); e = at(k + 1, n); }
+  void record(int k, double seconds) { t_[k] = seconds; }
+  /// Move the boundaries towards equal times: the time of a stretch taken as spread evenly
+  /// over it, each boundary moved half of the way to where the times would be equal, by at
+  /// most 1 % of the range a run (a thread descheduled for a moment moves it little).
+  void refit() {
+    const int p = p_;
+    if (p < 2) return;
+    double total = 0;
+    for (int k = 0; k < p; ++k) {
+      if (!(t_[k] > 0)) return;
+      total += t_[k];
+    }
+    double next[kMaxThreads + 1];
+    next[0] = 0;
+    next[p] = 1;
+    int seg = 0;
+    double before = 0;   // time of the stretches before seg
+    for (int m = 1; m < p; ++m) {
+      const double goal = total * m / p;
+      while (seg < p - 1 && before + t_[seg] < goal) before += t_[seg++];
+      const double width = cut_[seg + 1] - cut_[seg];
+      const double where = cut_[seg] + width * std::min(1.0, (goal - before) / t_[seg]);
+      const double move = std::clamp(0.5 * (where - cut_[m]), -0.01, 0.01);
+      next[m] = cut_[m] + move;
+    }
+    // every thread keeps at least a tenth of an even share
+    const double least = 0.1 / p;
+    for (int m = 1; m < p; ++m) next[m] = std::max(next[m], next[m - 1] + least);
+    for (int m = p - 1; m >= 1; --m) next[m] = std::min(next[m], next[m + 1] - least);
+    for (int m = 1; m < p; ++m) cut_[m] = next[m];
+  }
+
+ private:
+  Index at(int k, Index n) const {
+    if (k >= p_) return n;
+    return std::min(n, static_cast<Index>(cut_[k] * static_cast<double>(n) + 0.5));
+  }
+  int p_ = 0;
+  double cut_[kMaxThreads + 1] = {0};
+  double t_[kMaxThreads] = {0};
+};
+
+namespace detail {
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+/// Runs body(b, e) on each thread of a parallel region over its stretch of [0, n) from
+/// bal (timed, then bal refitted), or over the static split without one.
+template <class Body>
+void balanced_region(Index n, Balance* bal, const Body& body) {
+  if (bal) bal->prepare(omp_get_max_threads());
+#pragma omp parallel
+  {
+    const int nt = omp_get_num_threads(), k = omp_get_thread_num();
+    if (bal && nt == bal->threads()) {
+      Index b, e;
+      bal->range(k, n, b, e);
+      const double t0 = omp_get_wtime();
+      body(b, e);
+      bal->record(k, omp_get_wtime() - t0);
+    } else {
+      const Index chunk = n / nt, extra = n % nt;
+      const Index b = k * chunk + std::min<Index>(k, extra);
+      body(b, b + chunk + (k < extra ? 1 : 0));
+    }
+  }
+  if (bal) bal->refit();
+}
+#endif
+}  // namespace detail
+
 /// parallel_for(label, n, f): f(i) for i in [0, n). grain: the work of one item in units
 /// of a simple per-element item (a block of 512 particles has grain 512), for the OpenMP
-/// decision whether a loop is worth a fork.
+/// decision whether a loop is worth a fork. bal: the loop's split among threads (Balance;
+/// null: an even split).
 template <class F>
-void parallel_for(const char* label, Index n, const F& f, Index grain = 1) {
+void parallel_for(const char* label, Index n, const F& f, Index grain = 1, Balance* bal = nullptr) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
-  (void)grain;
+  (void)grain; (void)bal;
   Kokkos::parallel_for(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f);
 #elif CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
@@ -107,10 +199,11 @@ void parallel_for(const char* label, Index n, const F& f, Index grain = 1) {
     for (Index i = 0; i < n; ++i) f(i);
     return;
   }
-#pragma omp parallel for schedule(static)
-  for (Index i = 0; i < n; ++i) f(i);
+  detail::balanced_region(n, bal, [&](Index b, Index e) {
+    for (Index i = b; i < e; ++i) f(i);
+  });
 #else
-  (void)label; (void)grain;
+  (void)label; (void)grain; (void)bal;
   for (Index i = 0; i < n; ++i) f(i);
 #endif
 }
@@ -128,7 +221,7 @@ template <class T> struct MinOp { static T init() { return std::numeric_limits<T
 template <class T> struct SumOp { static T init() { return T(0); } static void join(T& a, const T& b) { a += b; } };
 
 template <class Op, class T, class F>
-void native_reduce(Index n, const F& f, T& result, Index grain) {
+void native_reduce(Index n, const F& f, T& result, Index grain, Balance* bal) {
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   if (n * grain < kParallelMin) {
@@ -136,48 +229,49 @@ void native_reduce(Index n, const F& f, T& result, Index grain) {
     result = total;
     return;
   }
-#pragma omp parallel
-  {
+  balanced_region(n, bal, [&](Index b, Index e) {
     T local = Op::init();
-#pragma omp for schedule(static) nowait
-    for (Index i = 0; i < n; ++i) f(i, local);
+    for (Index i = b; i < e; ++i) f(i, local);
 #pragma omp critical(culm_reduce)
     Op::join(total, local);
-  }
+  });
 #else
-  (void)grain;
+  (void)grain; (void)bal;
   for (Index i = 0; i < n; ++i) f(i, total);
 #endif
   result = total;
 }
 }  // namespace detail
 
-/// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc.
+/// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc. grain, bal: as parallel_for.
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Max<T> r, Index grain = 1) {
+void parallel_reduce(const char* label, Index n, const F& f, Max<T> r, Index grain = 1,
+                     Balance* bal = nullptr) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
-  (void)grain;
+  (void)grain; (void)bal;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Max<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::MaxOp<T>>(n, f, r.ref, grain);
+  (void)label; detail::native_reduce<detail::MaxOp<T>>(n, f, r.ref, grain, bal);
 #endif
 }
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Min<T> r, Index grain = 1) {
+void parallel_reduce(const char* label, Index n, const F& f, Min<T> r, Index grain = 1,
+                     Balance* bal = nullptr) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
-  (void)grain;
+  (void)grain; (void)bal;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Min<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::MinOp<T>>(n, f, r.ref, grain);
+  (void)label; detail::native_reduce<detail::MinOp<T>>(n, f, r.ref, grain, bal);
 #endif
 }
 template <class F, class T>
-void parallel_reduce(const char* label, Index n, const F& f, Sum<T> r, Index grain = 1) {
+void parallel_reduce(const char* label, Index n, const F& f, Sum<T> r, Index grain = 1,
+                     Balance* bal = nullptr) {
 #if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
-  (void)grain;
+  (void)grain; (void)bal;
   Kokkos::parallel_reduce(label, Kokkos::RangePolicy<Kokkos::IndexType<Index>>(0, n), f, Kokkos::Sum<T>(r.ref));
 #else
-  (void)label; detail::native_reduce<detail::SumOp<T>>(n, f, r.ref, grain);
+  (void)label; detail::native_reduce<detail::SumOp<T>>(n, f, r.ref, grain, bal);
 #endif
 }
 

@@ -54,6 +54,7 @@ struct BendResult {
   double dt = 0, wall_s = 0, element_steps_per_s = 0;
   std::size_t bytes = 0;          ///< solver memory: stores, lists, history, buffers
   Simulation::PhaseTimes phases;  ///< wall time per phase of the step (s)
+  Simulation::Split split;        ///< the loops' split among threads at the end
   Index rebuilds = 0;             ///< neighbour list builds
   double phi0_deg = 0;
   std::string sample_kind;

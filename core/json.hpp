@@ -35,6 +35,17 @@ class Json {
     os_ << "]";
     return *this;
   }
+  Json& nums(const std::string& k, const std::vector<double>& v) {
+    key(k);
+    os_ << "[";
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      char b[64];
+      std::snprintf(b, sizeof b, "%.17g", std::isfinite(v[i]) ? v[i] : 0.0);
+      os_ << (i ? "," : "") << (std::isfinite(v[i]) ? b : "null");
+    }
+    os_ << "]";
+    return *this;
+  }
   std::string line() const { return "{" + os_.str() + "}"; }
   static std::string quote(const std::string& s) {
     std::string o = "\"";

@@ -174,6 +174,7 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   r.kinetic_energy = sim.kinetic_energy();
   r.bytes = sim.bytes();
   r.phases = sim.phase_times();
+  r.split = sim.thread_split();
   r.rebuilds = sim.rebuilds();
   r.pairs = sim.candidate_pairs();
   r.touching = sim.touching_pairs();
@@ -185,10 +186,17 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   return r;
 }
 
-Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds) {
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulation::Split& split) {
   Json j;
   j.num("integrate_s", t.integrate).num("neighbours_s", t.neighbours).num("pairs_s", t.pairs)
       .num("bonds_s", t.bonds).num("finish_s", t.finish).num("neighbour_builds", rebuilds);
+  if (!split.pairs.empty() || !split.bonds.empty() || !split.finish.empty()) {
+    Json s;
+    if (!split.pairs.empty()) s.nums("pairs", split.pairs);
+    if (!split.bonds.empty()) s.nums("bonds", split.bonds);
+    if (!split.finish.empty()) s.nums("finish", split.finish);
+    j.obj("split", s);
+  }
   return j;
 }
 

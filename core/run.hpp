@@ -30,14 +30,16 @@ struct RunSummary {
   double kinetic_energy = 0;
   std::size_t bytes = 0;
   Simulation::PhaseTimes phases;  ///< wall time per phase of the step (s)
+  Simulation::Split split;        ///< the loops' split among threads at the end
   Index rebuilds = 0;             ///< neighbour list builds
   Index pairs = 0, touching = 0;  ///< candidate pairs and pairs in contact at the end
   std::filesystem::path result;
 };
 
-/// The `--json` object of the per-phase wall times and the neighbour builds.
+/// The `--json` object of the per-phase wall times, the neighbour builds and, at 2 threads
+/// or more, each loop's split among the threads (shares of its range: "split").
 class Json;
-Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds);
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulation::Split& split = {});
 
 /// Shows percent, steps per second and time left on a terminal (stderr), twice a second.
 class Progress {

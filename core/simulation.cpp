@@ -479,7 +479,7 @@ void Simulation::step(bool read_after) {
   kernels::ParticleView p = particles.view();
   const kernels::Scheme scheme = scheme_of(settings.integrator);
   // the start of this step may have been done by the last step's final pass
-  const double maxd2 = ahead_ ? ahead_maxd2_ : kernels::integrate_first(p, x_ref_.span(), dt_, scheme);
+  const double maxd2 = ahead_ ? ahead_maxd2_ : kernels::integrate_first(p, x_ref_.span(), dt_, scheme, &balance_[0]);
   ahead_ = false;
   phase_.integrate += clock.lap();
   time_ += dt_;
@@ -495,16 +495,16 @@ void Simulation::step(bool read_after) {
   // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
   const kernels::BondView b = bonds.view();
-  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_);
+  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_, &balance_[1]);
   phase_.pairs += clock.lap();
   kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
   // a broken bond's pair joins the contact search at the next step's build
-  if (kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo) && !settings.bonded_contacts) rebuild_due_ = true;
+  if (kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo, &balance_[2]) && !settings.bonded_contacts) rebuild_due_ = true;
   phase_.bonds += clock.lap();
   const kernels::Finish mode = read_after ? kernels::Finish::Kick : kernels::Finish::KickStart;
   const double fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
                                                                     settings.gravity, dt_, scheme, settings.max_speed,
-                                                                    mode, x_ref_.span(), bad_blk_.span());
+                                                                    mode, x_ref_.span(), bad_blk_.span(), &balance_[3]);
   if (G > 0) sum_geometry_forces();
   phase_.finish += clock.lap();
   if (fin == std::numeric_limits<double>::infinity()) {
@@ -539,6 +539,16 @@ void Simulation::sum_geometry_forces() {
     for (Index b = 0; b < nb; ++b) s += pp[b * G + g];
     geo_force_[g] = s;
   }
+}
+
+Simulation::Split Simulation::thread_split() const {
+  auto shares = [](const backend::Balance& b) {
+    std::vector<double> v;
+    if (b.threads() >= 2)
+      for (int k = 0; k < b.threads(); ++k) v.push_back(b.share(k));
+    return v;
+  };
+  return Split{shares(balance_[1]), shares(balance_[2]), shares(balance_[3])};
 }
 
 Index Simulation::touching_pairs() {

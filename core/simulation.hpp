@@ -132,6 +132,10 @@ class Simulation {
   /// `--json`: a few clock reads per step, next to microseconds to milliseconds of work.
   struct PhaseTimes { double integrate = 0, neighbours = 0, pairs = 0, bonds = 0, finish = 0; };
   const PhaseTimes& phase_times() const { return phase_; }
+  /// The current split among the threads of the pair, bond and finish loops (shares of
+  /// each loop's range; empty below 2 threads or before a loop ran in parallel).
+  struct Split { std::vector<double> pairs, bonds, finish; };
+  Split thread_split() const;
   Index candidate_pairs() const { return pairs_n_; }
   /// Pairs in contact at the last step.
   Index touching_pairs();
@@ -165,6 +169,9 @@ class Simulation {
   bool ahead_ = false;          ///< the next step's start is done (step(false))
   double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build
   PhaseTimes phase_;
+  /// Each loop's split among the threads (integrate, pairs, bonds, finish), refitted to
+  /// the threads' times at every step.
+  backend::Balance balance_[4];
   // neighbour list (half, CSR by first particle) and per-pair history/buffers
   Index pairs_n_ = 0;
   Array<int> pi_, pj_;

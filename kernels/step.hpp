@@ -69,18 +69,21 @@ CULM_INLINE double start_particle(const ParticleView& p, Span<Vec3> tip_ref, dou
 
 /// Step 1 over all particles with the loads of the last step (p.f, p.t). Returns the
 /// largest squared displacement since the last neighbour build (start_particle).
-inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme) {
+inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme,
+                              backend::Balance* bal = nullptr) {
   double maxd2 = 0;
   backend::parallel_reduce("culm::integrate_first", p.n, CULM_LAMBDA(Index k, double& m) {
     const double d2 = start_particle(p, tip_ref, dt, scheme, k, p.f(k), p.t(k));
     if (d2 > m) m = d2;
-  }, backend::Max<double>(maxd2));
+  }, backend::Max<double>(maxd2), 1, bal);
   return maxd2;
 }
 
-/// Step 3: capsule-capsule contacts over candidate pairs with the law's force.
+/// Step 3: capsule-capsule contacts over candidate pairs with the law's force. bal: the
+/// loop's split among threads (touching pairs cost several times an apart one).
 template <class Law>
-void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt) {
+void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
+                           backend::Balance* bal = nullptr) {
   backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
     using namespace math;
     const int i = c.i(k), j = c.j(k);
@@ -128,7 +131,7 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
       c.Ti(k) = cross(ri_arm, F);
       c.Tj(k) = cross(rj_arm, -F);
     }
-  });
+  }, 1, bal);
 }
 
 struct BondOptions {
@@ -139,7 +142,8 @@ struct BondOptions {
 /// Step 5: the incremental bond update and failure check over intact bonds. Returns
 /// whether a bond broke in this step.
 template <class Law>
-bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt) {
+bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt,
+                   backend::Balance* bal = nullptr) {
   int broke = 0;
   backend::parallel_reduce("culm::bonds", b.n, CULM_LAMBDA(Index k, int& any) {
     if (b.status(k) != kBondIntact) return;
@@ -159,7 +163,7 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
     }
     b.state(k) = s;
     b.F(k) = out.force_i; b.Ti(k) = out.torque_i; b.Tj(k) = out.torque_j;
-  }, backend::Max<int>(broke));
+  }, backend::Max<int>(broke), 1, bal);
   return broke > 0;
 }
 
@@ -279,7 +283,7 @@ enum class Finish {
 template <class Law>
 double finish_step(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
                    const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme, double vmax,
-                   Finish mode, Span<Vec3> tip_ref, Span<Index> bad) {
+                   Finish mode, Span<Vec3> tip_ref, Span<Index> bad, backend::Balance* bal = nullptr) {
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
   const double vmax2 = vmax * vmax;
   double maxd2 = 0;
@@ -308,7 +312,7 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
       bad(blk) = worst;
       m = std::numeric_limits<double>::infinity();
     }
-  }, backend::Max<double>(maxd2), kSensorBlock);
+  }, backend::Max<double>(maxd2), kSensorBlock, bal);
   return maxd2;
 }
 
