@@ -24,6 +24,7 @@ struct State {
   std::vector<Quat> q;
   Index rebuilds = 0, touching = 0, pairs = 0, bonds = 0, broken = 0;
   std::vector<double> bond_fn;
+  std::vector<double> split_pairs, split_finish;   ///< the loops' split among threads at the end
 };
 
 bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
@@ -91,6 +92,8 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
   }
   s.rebuilds = sim.rebuilds();
   s.pairs = sim.candidate_pairs();
+  s.split_pairs = sim.thread_split().pairs;
+  s.split_finish = sim.thread_split().finish;
   backend::set_threads(before);
   return s;
 }
@@ -118,6 +121,16 @@ TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bi
   CHECK(same(b.v, c.v));
   CHECK(same(b.q, c.q));
   CHECK(same(b.w, c.w));
+  // the 2-thread runs split their loops by the load balance, refitted while they ran
+  CHECK(a.split_pairs.empty());
+  if (CULM_BACKEND_ID == CULM_BACKEND_OPENMP) {
+    for (const std::vector<double>* sp : {&b.split_pairs, &b.split_finish}) {
+      REQUIRE(sp->size() == 2);
+      CHECK((*sp)[0] + (*sp)[1] == Approx(1.0).margin(1e-12));
+      CHECK((*sp)[0] > 0.05);
+      CHECK((*sp)[1] > 0.05);
+    }
+  }
 }
 
 TEST_CASE("a step that fuses the next step's start into its last pass (step(false)) gives the bitwise state of "
