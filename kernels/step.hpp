@@ -123,7 +123,10 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
     Vec3 sh = c.shear(k);
     const Vec3 F = Law::force(cp, Rstar, mstar, g.overlap, g.normal, vrel, dt, sh, fnh);
     c.shear(k) = sh;
-    c.F(k) = F;
+    // component by component: a whole-struct copy here went through the stack (two 8-byte
+    // stores read back as one 16-byte load, a store-forwarding stall)
+    Vec3& Fk = c.F(k);
+    Fk.x = F.x; Fk.y = F.y; Fk.z = F.z;
     if (cp.mu_r > 0) {
       c.Ti(k) = cross(ri_arm, F) + Law::rolling_torque(cp.mu_r, fnh, norm(ri_arm), p.w(i));
       c.Tj(k) = cross(rj_arm, -F) + Law::rolling_torque(cp.mu_r, fnh, norm(rj_arm), p.w(j));
