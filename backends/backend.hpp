@@ -162,9 +162,11 @@ namespace detail {
 template <class Body>
 void balanced_region(Index n, Balance* bal, const Body& body) {
   if (bal) bal->prepare(omp_get_max_threads());
+  bool timed = false;   // the team had the split's thread count: every thread recorded a time
 #pragma omp parallel
   {
     const int nt = omp_get_num_threads(), k = omp_get_thread_num();
+    if (k == 0) timed = bal && nt == bal->threads();
     if (bal && nt == bal->threads()) {
       Index b, e;
       bal->range(k, n, b, e);
@@ -177,7 +179,7 @@ void balanced_region(Index n, Balance* bal, const Body& body) {
       body(b, b + chunk + (k < extra ? 1 : 0));
     }
   }
-  if (bal) bal->refit();
+  if (timed) bal->refit();
 }
 #endif
 }  // namespace detail

@@ -39,9 +39,9 @@ class Json {
     key(k);
     os_ << "[";
     for (std::size_t i = 0; i < v.size(); ++i) {
-      char b[64];
-      std::snprintf(b, sizeof b, "%.17g", std::isfinite(v[i]) ? v[i] : 0.0);
-      os_ << (i ? "," : "") << (std::isfinite(v[i]) ? b : "null");
+      char b[64] = "null";
+      if (std::isfinite(v[i])) std::snprintf(b, sizeof b, "%.17g", v[i]);
+      os_ << (i ? "," : "") << b;
     }
     os_ << "]";
     return *this;
