@@ -211,6 +211,8 @@ void Simulation::rebuild_neighbours() {
   std::vector<Index> off;
   std::vector<int> nbr;
   find_candidates(particles, skin_, off, nbr, excluded);
+  capsules_ = false;
+  for (Index k = 0; k < n; ++k) capsules_ = capsules_ || particles.hl[k] > 0;
   const Index np = static_cast<Index>(nbr.size());
 
   // carry the tangential history over by pair identity (both rows sorted by j)
@@ -386,6 +388,7 @@ kernels::GeomDesc Simulation::geometry_desc(int g) const {
 kernels::PairView Simulation::pair_view() {
   kernels::PairView c;
   c.n = pairs_n_;
+  c.capsules = capsules_;
   c.i = pi_.span(); c.j = pj_.span(); c.shear = shear_.span();
   c.F = pF_.span(); c.Ti = pTi_.span(); c.Tj = pTj_.span(); c.touching = touching_.span();
   c.i.n = c.j.n = c.shear.n = c.F.n = c.Ti.n = c.Tj.n = c.touching.n = pairs_n_;

@@ -167,6 +167,7 @@ class Simulation {
   Index rebuilds_ = 0;
   bool rebuild_due_ = false;    ///< a bond broke while bonded pairs are kept out of the contact search
   bool ahead_ = false;          ///< the next step's start is done (step(false))
+  bool capsules_ = true;        ///< some particle has hl > 0 (at the last neighbour build)
   double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build
   PhaseTimes phase_;
   /// Each loop's split among the threads (integrate, pairs, bonds, finish), refitted to

@@ -84,13 +84,15 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
 template <class Law>
 void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
                            backend::Balance* bal = nullptr) {
+  // spheres only (no hl > 0 among the candidates): the axes are neither loaded nor tested
+  const bool capsules = c.capsules;
   backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
     using namespace math;
     const int i = c.i(k), j = c.j(k);
     const double ri = p.radius(i), rj = p.radius(j);
     // the closest axis points: the centres of two spheres, otherwise of the axis segments
     Vec3 C1 = p.x(i), C2 = p.x(j), di{0, 0, 0}, dj{0, 0, 0};
-    if (p.hl(i) > 0 || p.hl(j) > 0) {
+    if (capsules && (p.hl(i) > 0 || p.hl(j) > 0)) {
       const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
       const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
       const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
