@@ -84,7 +84,7 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
 template <class Law>
 void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
                            backend::Balance* bal = nullptr) {
-  // spheres only (no hl > 0 among the candidates): the axes are neither loaded nor tested
+  // spheres only (no particle with hl > 0): a pair's lengths hl are neither loaded nor tested
   const bool capsules = c.capsules;
   backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
     using namespace math;
