@@ -4,6 +4,7 @@
 /// functions kernels need, mapped onto Kokkos:: or std:: as the backend requires.
 #include <cmath>
 #include "backends/backend.hpp"
+#include "backends/pack.hpp"
 
 namespace culm::math {
 
@@ -28,31 +29,41 @@ template <class T> CULM_INLINE T min(T a, T b) { return a < b ? a : b; }
 template <class T> CULM_INLINE T max(T a, T b) { return a > b ? a : b; }
 template <class T> CULM_INLINE T clamp(T v, T lo, T hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
-struct Vec3 {
-  double x = 0, y = 0, z = 0;
-  CULM_INLINE double& operator[](int d) { return d == 0 ? x : (d == 1 ? y : z); }
-  CULM_INLINE double operator[](int d) const { return d == 0 ? x : (d == 1 ? y : z); }
+/// A 3-vector over a real type R: double, or Pack<W> for W vectors at once (pack.hpp).
+template <class R>
+struct Vec3T {
+  R x = R(0), y = R(0), z = R(0);
+  CULM_INLINE R& operator[](int d) { return d == 0 ? x : (d == 1 ? y : z); }
+  CULM_INLINE R operator[](int d) const { return d == 0 ? x : (d == 1 ? y : z); }
 };
+using Vec3 = Vec3T<double>;
+/// R without deduction: a scalar factor converts to the vector's real type (2 * v, 0.5 * packs).
+template <class R> struct SameReal { using type = R; };
+template <class R> using Scalar = typename SameReal<R>::type;
 
-CULM_INLINE Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
-CULM_INLINE Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-CULM_INLINE Vec3 operator-(Vec3 a) { return {-a.x, -a.y, -a.z}; }
-CULM_INLINE Vec3 operator*(double s, Vec3 a) { return {s * a.x, s * a.y, s * a.z}; }
-CULM_INLINE Vec3 operator*(Vec3 a, double s) { return {s * a.x, s * a.y, s * a.z}; }
+template <class R> CULM_INLINE Vec3T<R> operator+(Vec3T<R> a, Vec3T<R> b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+template <class R> CULM_INLINE Vec3T<R> operator-(Vec3T<R> a, Vec3T<R> b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+template <class R> CULM_INLINE Vec3T<R> operator-(Vec3T<R> a) { return {-a.x, -a.y, -a.z}; }
+template <class R> CULM_INLINE Vec3T<R> operator*(Scalar<R> s, Vec3T<R> a) { return {s * a.x, s * a.y, s * a.z}; }
+template <class R> CULM_INLINE Vec3T<R> operator*(Vec3T<R> a, Scalar<R> s) { return {s * a.x, s * a.y, s * a.z}; }
 /// One division and three products (a division costs several products).
-CULM_INLINE Vec3 operator/(Vec3 a, double s) {
-  const double r = 1.0 / s;
+template <class R> CULM_INLINE Vec3T<R> operator/(Vec3T<R> a, Scalar<R> s) {
+  const R r = R(1.0) / s;
   return {a.x * r, a.y * r, a.z * r};
 }
-CULM_INLINE Vec3& operator+=(Vec3& a, Vec3 b) { a.x += b.x; a.y += b.y; a.z += b.z; return a; }
-CULM_INLINE Vec3& operator-=(Vec3& a, Vec3 b) { a.x -= b.x; a.y -= b.y; a.z -= b.z; return a; }
-CULM_INLINE Vec3& operator*=(Vec3& a, double s) { a.x *= s; a.y *= s; a.z *= s; return a; }
-CULM_INLINE double dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-CULM_INLINE Vec3 cross(Vec3 a, Vec3 b) {
+template <class R> CULM_INLINE Vec3T<R>& operator+=(Vec3T<R>& a, Vec3T<R> b) { a.x += b.x; a.y += b.y; a.z += b.z; return a; }
+template <class R> CULM_INLINE Vec3T<R>& operator-=(Vec3T<R>& a, Vec3T<R> b) { a.x -= b.x; a.y -= b.y; a.z -= b.z; return a; }
+template <class R> CULM_INLINE Vec3T<R>& operator*=(Vec3T<R>& a, Scalar<R> s) { a.x *= s; a.y *= s; a.z *= s; return a; }
+template <class R> CULM_INLINE R dot(Vec3T<R> a, Vec3T<R> b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+template <class R> CULM_INLINE Vec3T<R> cross(Vec3T<R> a, Vec3T<R> b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-CULM_INLINE double norm2(Vec3 a) { return dot(a, a); }
-CULM_INLINE double norm(Vec3 a) { return sqrt(dot(a, a)); }
+template <class R> CULM_INLINE R norm2(Vec3T<R> a) { return dot(a, a); }
+template <class R> CULM_INLINE R norm(Vec3T<R> a) { return sqrt(dot(a, a)); }
+/// c ? a : b, lane by lane for packs.
+template <class M, class R> CULM_INLINE Vec3T<R> select(M c, Vec3T<R> a, Vec3T<R> b) {
+  return {select(c, a.x, b.x), select(c, a.y, b.y), select(c, a.z, b.z)};
+}
 /// Unit vector of a; the zero vector stays zero.
 CULM_INLINE Vec3 unit(Vec3 a) {
   const double l = norm(a);

@@ -12,18 +12,21 @@ using math::Quat;
 
 /// Bond stiffnesses, strengths and disk geometry (per parameter set, from its type pair),
 /// with what the kernel derives from them once (make_bond_params) instead of every step.
-struct BondParams {
-  double Sn = 0, St = 0;          ///< stiffness per unit area (N/m^3)
-  double sigma_max = 0, tau_max = 0;  ///< strengths (Pa)
-  double RB = 0;                  ///< disk radius BDS * min(r_i, r_j)
+/// Over a real type R: double, or a pack of several bonds' parameters (pack.hpp).
+template <class R>
+struct BondParamsT {
+  R Sn = 0, St = 0;          ///< stiffness per unit area (N/m^3)
+  R sigma_max = 0, tau_max = 0;  ///< strengths (Pa)
+  R RB = 0;                  ///< disk radius BDS * min(r_i, r_j)
   // derived (make_bond_params)
-  double kn = 0, kt = 0, kb = 0, ktw = 0;   ///< Sn A, St A (N/m), Sn I, St J (N m/rad)
-  double sqrt_kn = 0, sqrt_kt = 0, sqrt_kb = 0, sqrt_ktw = 0;   ///< for the optional dashpots
-  double sigma_lim = 0, tau_lim = 0;   ///< sigma_max A RB, tau_max A RB (the criteria without roots)
-  CULM_INLINE double A() const { return math::pi * RB * RB; }
-  CULM_INLINE double J() const { return 0.5 * math::pi * RB * RB * RB * RB; }
-  CULM_INLINE double I() const { return 0.25 * math::pi * RB * RB * RB * RB; }
+  R kn = 0, kt = 0, kb = 0, ktw = 0;   ///< Sn A, St A (N/m), Sn I, St J (N m/rad)
+  R sqrt_kn = 0, sqrt_kt = 0, sqrt_kb = 0, sqrt_ktw = 0;   ///< for the optional dashpots
+  R sigma_lim = 0, tau_lim = 0;   ///< sigma_max A RB, tau_max A RB (the criteria without roots)
+  CULM_INLINE R A() const { return math::pi * RB * RB; }
+  CULM_INLINE R J() const { return 0.5 * math::pi * RB * RB * RB * RB; }
+  CULM_INLINE R I() const { return 0.25 * math::pi * RB * RB * RB * RB; }
 };
+using BondParams = BondParamsT<double>;
 
 /// A bond's parameters with the derived stiffnesses and limits filled in.
 CULM_INLINE BondParams make_bond_params(double Sn, double St, double sigma_max, double tau_max, double RB) {
@@ -40,24 +43,28 @@ CULM_INLINE BondParams make_bond_params(double Sn, double St, double sigma_max, 
 /// Incrementally updated loads of one bond. fn and mn are the components along the
 /// current normal n (i -> j) of the force and moment on i (fn > 0 is tension); ft, mt lie
 /// in the bond plane.
-struct BondState {
-  double fn = 0, mn = 0;
-  Vec3 ft, mt;
+template <class R>
+struct BondStateT {
+  R fn = 0, mn = 0;
+  math::Vec3T<R> ft, mt;
 };
+using BondState = BondStateT<double>;
 
 enum BondStatus : unsigned char { kBondIntact = 0, kBondBrokenTension = 1, kBondBrokenShear = 2 };
 
 /// Bond point and normal from the body-fixed anchors. An anchor is a point of the element's
 /// axis (SPEC 3.4: the closest axis points at creation), so it is stored as its offset along
 /// the body z axis and placed with the element's current axis: p = x + s axis.
-struct BondGeom { Vec3 n, c; double length; };
-CULM_INLINE BondGeom bond_geometry(Vec3 xi, Vec3 axis_i, double si, double ri, Vec3 xj, Vec3 axis_j, double sj,
-                                   double rj) {
+template <class R>
+struct BondGeomT { math::Vec3T<R> n, c; R length; };
+template <class R>
+CULM_INLINE BondGeomT<R> bond_geometry(math::Vec3T<R> xi, math::Vec3T<R> axis_i, R si, R ri, math::Vec3T<R> xj,
+                                       math::Vec3T<R> axis_j, R sj, R rj) {
   using namespace math;
-  const Vec3 pi_ = xi + si * axis_i, pj = xj + sj * axis_j;
-  const Vec3 D = pj - pi_;
-  const double l = norm(D);
-  BondGeom g;
+  const Vec3T<R> pi_ = xi + si * axis_i, pj = xj + sj * axis_j;
+  const Vec3T<R> D = pj - pi_;
+  const R l = norm(D);
+  BondGeomT<R> g;
   g.length = l;
   g.n = D / l;
   g.c = pi_ + (ri / (ri + rj)) * D;   // l r_i / (r_i + r_j) along n, off the root's chain
@@ -77,11 +84,16 @@ struct BondInertia {
   }
 };
 
-struct BondLoads {
-  Vec3 force_i;    ///< force on i (j gets the opposite)
-  Vec3 torque_i;   ///< total torque on i about its centre
-  Vec3 torque_j;   ///< total torque on j about its centre
+template <class R>
+struct BondLoadsT {
+  math::Vec3T<R> force_i;    ///< force on i (j gets the opposite)
+  math::Vec3T<R> torque_i;   ///< total torque on i about its centre
+  math::Vec3T<R> torque_j;   ///< total torque on j about its centre
 };
+
+/// Which of a bond's (or each lane's) criteria failed; shear only where tension held.
+template <class M>
+struct BondBreak { M tension, shear; };
 
 struct BondV2Law {
   /// Peripheral stresses of a bond's stored loads: Eq. 8 sigma = F_n/A + |M_t| R_B / I
@@ -97,37 +109,51 @@ struct BondV2Law {
   /// Eqs. 8 and 9 as the kernel asks them, without a root: sigma > sigma_max is
   /// F_n R_B + 4 |M_t| > sigma_max A R_B, i.e. 16 |M_t|^2 > (sigma_lim - F_n R_B)^2 when the
   /// right side is positive (failure at once when it is not), and tau > tau_max likewise.
-  CULM_INLINE static unsigned char check(const BondParams& p, const BondState& s) {
+  template <class R>
+  CULM_INLINE static auto breaks(const BondParamsT<R>& p, const BondStateT<R>& s) {
     using namespace math;
-    const double rs = p.sigma_lim - s.fn * p.RB;
-    if (rs < 0 || 16.0 * norm2(s.mt) > rs * rs) return kBondBrokenTension;
-    const double rt = p.tau_lim - 2.0 * fabs(s.mn);
-    if (rt < 0 || norm2(s.ft) * (p.RB * p.RB) > rt * rt) return kBondBrokenShear;
-    return kBondIntact;
+    const R rs = p.sigma_lim - s.fn * p.RB;
+    const auto tension = (rs < R(0)) | (16.0 * norm2(s.mt) > rs * rs);
+    const R rt = p.tau_lim - 2.0 * fabs(s.mn);
+    const auto shear = (!tension) & ((rt < R(0)) | (norm2(s.ft) * (p.RB * p.RB) > rt * rt));
+    return BondBreak<decltype(shear)>{tension, shear};
+  }
+  /// The status breaks() gives one bond.
+  CULM_INLINE static unsigned char check(const BondParams& p, const BondState& s) {
+    const auto b = breaks(p, s);
+    return b.tension ? kBondBrokenTension : (b.shear ? kBondBrokenShear : kBondIntact);
   }
 
-  /// Advance one intact bond by dt. Returns the new status (kBondIntact if it holds).
-  /// On failure the loads are zero and the state is left as it was at failure.
-  CULM_INLINE static unsigned char update(const BondParams& p, BondState& s, const BondGeom& g,
-                                          Vec3 xi, Vec3 vi, Vec3 wi, Vec3 xj, Vec3 vj, Vec3 wj,
-                                          double dt, bool moment_feedback, double damping_ratio,
-                                          double sqrt_mstar, double sqrt_istar, BondLoads& out) {
+  /// Advance one intact bond (or W bonds in the lanes of R) by dt: the state and the loads
+  /// it gives. Returns which criteria failed; a failed bond's state and loads are computed
+  /// but not for use (the caller keeps the state it had and zeroes the loads).
+  template <class R>
+  CULM_INLINE static auto update(const BondParamsT<R>& p, BondStateT<R>& s, const BondGeomT<R>& g,
+                                 math::Vec3T<R> xi, math::Vec3T<R> vi, math::Vec3T<R> wi, math::Vec3T<R> xj,
+                                 math::Vec3T<R> vj, math::Vec3T<R> wj, double dt, bool moment_feedback,
+                                 double damping_ratio, R sqrt_mstar, R sqrt_istar, BondLoadsT<R>& out) {
     using namespace math;
-    const Vec3 n = g.n;
+    using V = Vec3T<R>;
+    const V n = g.n;
     // Rotate the shear force and bending moment into the new bond plane, keeping their
     // magnitudes (the normal components follow n because they are stored as scalars).
     // |v| / |w| = 1 / sqrt(1 - e) with e = (v.n)^2 / |v|^2, the square of the sine of the
     // step's tilt of the bond plane: a step tilts it little, and for e < 1e-5 the series
-    // 1 + e/2 + 3e^2/8 is exact to 5e^3/16 < 3.2e-16 (round-off) without the root.
-    auto rotate_in_plane = [&](Vec3 v) {
-      const double v2 = norm2(v);
-      if (!(v2 > 0)) return Vec3{0, 0, 0};
-      const double d = dot(v, n);
-      const Vec3 w = v - d * n;
-      const double e = d * d / v2;
-      if (e < 1e-5) return (1.0 + e * (0.5 + 0.375 * e)) * w;
-      const double mw2 = norm2(w);
-      return (mw2 > 0) ? sqrt(v2 / mw2) * w : Vec3{0, 0, 0};
+    // 1 + e/2 + 3e^2/8 is exact to 5e^3/16 < 3.2e-16 (round-off). The root is taken only
+    // where a lane needs it (a pack takes each lane's branch by selection); a zero v or w
+    // gives zero.
+    auto rotate_in_plane = [&](V v) {
+      const R v2 = norm2(v);
+      const R d = dot(v, n);
+      const V w = v - d * n;
+      const R e = d * d / v2;
+      const auto small = e < R(1e-5);
+      R f = 1.0 + e * (0.5 + 0.375 * e);
+      if (any(!small)) {
+        const R mw2 = norm2(w);
+        f = select(small, f, select(mw2 > R(0), sqrt(v2 / mw2), R(0)));
+      }
+      return select(v2 > R(0), f * w, V{});
     };
     s.ft = rotate_in_plane(s.ft);
     s.mt = rotate_in_plane(s.mt);
@@ -137,28 +163,27 @@ struct BondV2Law {
     // pair has zero relative velocity to second order in omega dt; arms at the end of the
     // step leave a spurious normal strain rate omega^2 dt / 2 that accumulates while a
     // bonded pair spins (objectivity, tests/test_bonds.cpp).
-    const Vec3 ai = g.c - xi + (0.5 * dt) * vi, aj = g.c - xj + (0.5 * dt) * vj;
-    const Vec3 v = (vi + cross(wi, ai)) - (vj + cross(wj, aj));
-    const double vn = dot(v, n);
-    const Vec3 vt = v - vn * n;
-    const Vec3 w = wi - wj;
-    const double wn = dot(w, n);
-    const Vec3 wt = w - wn * n;
+    const V ai = g.c - xi + (0.5 * dt) * vi, aj = g.c - xj + (0.5 * dt) * vj;
+    const V v = (vi + cross(wi, ai)) - (vj + cross(wj, aj));
+    const R vn = dot(v, n);
+    const V vt = v - vn * n;
+    const V w = wi - wj;
+    const R wn = dot(w, n);
+    const V wt = w - wn * n;
 
     s.fn -= p.kn * vn * dt;
     s.ft += (-p.kt * dt) * vt;
     s.mn -= p.ktw * wn * dt;
     s.mt += (-p.kb * dt) * wt;
 
-    const unsigned char st = check(p, s);
-    if (st != kBondIntact) return st;
+    const auto broke = breaks(p, s);
 
-    Vec3 F = s.fn * n + s.ft;
-    Vec3 M = s.mn * n + s.mt;
+    V F = s.fn * n + s.ft;
+    V M = s.mn * n + s.mt;
     if (damping_ratio > 0) {
       // critical-damping-ratio dashpot per channel, 2 zeta sqrt(m* k) (optional; EDEM
       // documents none)
-      const double cm = -2.0 * damping_ratio * sqrt_mstar, ci = -2.0 * damping_ratio * sqrt_istar;
+      const R cm = (-2.0 * damping_ratio) * sqrt_mstar, ci = (-2.0 * damping_ratio) * sqrt_istar;
       F += (cm * p.sqrt_kn * vn) * n + (cm * p.sqrt_kt) * vt;
       M += (ci * p.sqrt_ktw * wn) * n + (ci * p.sqrt_kb) * wt;
     }
@@ -169,7 +194,7 @@ struct BondV2Law {
       out.torque_i += M;
       out.torque_j -= M;
     }
-    return kBondIntact;
+    return broke;
   }
 };
 

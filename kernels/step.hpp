@@ -144,31 +144,93 @@ struct BondOptions {
   double damping = 0;
 };
 
-/// Step 5: the incremental bond update and failure check over intact bonds. Returns
-/// whether a bond broke in this step.
-template <class Law>
+/// Vector of W lanes from v(idx[l]) (a scalar for W = 1).
+template <int W>
+CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const int* idx) {
+  math::Vec3T<math::Real<W>> r;
+  for (int l = 0; l < W; ++l) {
+    const Vec3 a = v(idx[l]);
+    math::set_lane(r.x, l, a.x); math::set_lane(r.y, l, a.y); math::set_lane(r.z, l, a.z);
+  }
+  return r;
+}
+template <int W>
+CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const int* idx) {
+  math::Real<W> r;
+  for (int l = 0; l < W; ++l) math::set_lane(r, l, v(idx[l]));
+  return r;
+}
+template <int W>
+CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
+  return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
+}
+
+/// Step 5: the incremental bond update and failure check over intact bonds, W bonds at a
+/// time (math::kLanes: in the lanes of a pack on a CPU, one per thread on a GPU): each lane
+/// computes what one bond alone would, bit for bit (tests/test_bonds.cpp compares widths).
+/// Returns whether a bond broke in this step.
+template <class Law, int W = math::kLanes>
 bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt,
                    backend::Balance* bal = nullptr) {
+  using R = math::Real<W>;
+  using V = math::Vec3T<R>;
   int broke = 0;
-  backend::parallel_reduce("culm::bonds", b.n, CULM_LAMBDA(Index k, int& any) {
-    if (b.status(k) != kBondIntact) return;
-    const int i = b.i(k), j = b.j(k);
-    const BondGeom g = bond_geometry(p.x(i), p.axis(i), b.anchor_i(k), p.radius(i),
-                                     p.x(j), p.axis(j), b.anchor_j(k), p.radius(j));
-    const double sm = opt.damping > 0 ? b.sqrt_mstar(k) : 0.0, si = opt.damping > 0 ? b.sqrt_istar(k) : 0.0;
-    BondLoads out;
-    BondState s = b.state(k);
-    const unsigned char st = Law::update(b.sets(b.param(k)), s, g, p.x(i), p.v(i), p.w(i), p.x(j), p.v(j),
-                                         p.w(j), dt, opt.moment_feedback, opt.damping, sm, si, out);
-    if (st != kBondIntact) {
-      b.status(k) = st;
-      b.F(k) = Vec3{0, 0, 0}; b.Ti(k) = Vec3{0, 0, 0}; b.Tj(k) = Vec3{0, 0, 0};
-      any = 1;
-      return;
+  const Index nbatch = (b.n + W - 1) / W;
+  backend::parallel_reduce("culm::bonds", nbatch, CULM_LAMBDA(Index batch, int& any) {
+    using namespace math;
+    // the batch's bonds; past the end, its last bond again (computed, not stored)
+    Index k[W];
+    int I[W], J[W], live = 0;
+    for (int l = 0; l < W; ++l) {
+      k[l] = min(batch * W + l, b.n - 1);
+      I[l] = b.i(k[l]);
+      J[l] = b.j(k[l]);
+      if (batch * W + l < b.n && b.status(k[l]) == kBondIntact) live |= 1 << l;
     }
-    b.state(k) = s;
-    b.F(k) = out.force_i; b.Ti(k) = out.torque_i; b.Tj(k) = out.torque_j;
-  }, backend::Max<int>(broke), 1, bal);
+    if (live == 0) return;
+    BondParamsT<R> bp;
+    BondStateT<R> s;
+    R si_anchor, sj_anchor, sm = 0.0, sI = 0.0;
+    for (int l = 0; l < W; ++l) {
+      const BondParams& q = b.sets(b.param(k[l]));
+      set_lane(bp.kn, l, q.kn); set_lane(bp.kt, l, q.kt); set_lane(bp.kb, l, q.kb); set_lane(bp.ktw, l, q.ktw);
+      set_lane(bp.RB, l, q.RB); set_lane(bp.sigma_lim, l, q.sigma_lim); set_lane(bp.tau_lim, l, q.tau_lim);
+      const BondState& t = b.state(k[l]);
+      set_lane(s.fn, l, t.fn); set_lane(s.mn, l, t.mn);
+      set_lane(s.ft.x, l, t.ft.x); set_lane(s.ft.y, l, t.ft.y); set_lane(s.ft.z, l, t.ft.z);
+      set_lane(s.mt.x, l, t.mt.x); set_lane(s.mt.y, l, t.mt.y); set_lane(s.mt.z, l, t.mt.z);
+      set_lane(si_anchor, l, b.anchor_i(k[l]));
+      set_lane(sj_anchor, l, b.anchor_j(k[l]));
+      if (opt.damping > 0) {
+        set_lane(bp.sqrt_kn, l, q.sqrt_kn); set_lane(bp.sqrt_kt, l, q.sqrt_kt);
+        set_lane(bp.sqrt_kb, l, q.sqrt_kb); set_lane(bp.sqrt_ktw, l, q.sqrt_ktw);
+        set_lane(sm, l, b.sqrt_mstar(k[l]));
+        set_lane(sI, l, b.sqrt_istar(k[l]));
+      }
+    }
+    const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
+    const BondGeomT<R> g = bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I),
+                                         xj, gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
+    BondLoadsT<R> out;
+    const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
+                                gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
+                                opt.damping, sm, sI, out);
+    for (int l = 0; l < W; ++l) {
+      if (!(live >> l & 1)) continue;
+      const Index m = k[l];
+      if (lane(st.tension, l) || lane(st.shear, l)) {
+        b.status(m) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
+        b.F(m) = Vec3{0, 0, 0}; b.Ti(m) = Vec3{0, 0, 0}; b.Tj(m) = Vec3{0, 0, 0};
+        any = 1;
+        continue;
+      }
+      BondState& t = b.state(m);
+      t.fn = lane(s.fn, l); t.mn = lane(s.mn, l);
+      t.ft = lane_of<W>(s.ft, l); t.mt = lane_of<W>(s.mt, l);
+      b.F(m) = lane_of<W>(out.force_i, l); b.Ti(m) = lane_of<W>(out.torque_i, l);
+      b.Tj(m) = lane_of<W>(out.torque_j, l);
+    }
+  }, backend::Max<int>(broke), W, bal);
   return broke > 0;
 }
 

@@ -7,6 +7,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -14,6 +15,7 @@
 #include "bond_helpers.hpp"
 #include "core/bend.hpp"
 #include "core/stalk.hpp"
+#include "kernels/step.hpp"
 
 using namespace bondtest;
 using culm::Index;
@@ -694,6 +696,111 @@ TEST_CASE("bonded_contacts: an overlapping bonded pair feels Hertz F_n = 4/3 E* 
       sim.particles.to_host();
       CHECK(sim.candidate_pairs() == 1);
       CHECK(-dot(sim.particles.f[0], n) == Approx(Fhertz).epsilon(1e-9));
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// The bond kernel in SIMD lanes
+
+namespace {
+struct BondSnapshot {
+  std::vector<K::BondState> state;
+  std::vector<unsigned char> status;
+  std::vector<Vec3> F, Ti, Tj;
+};
+BondSnapshot snapshot(Simulation& sim) {
+  auto& B = sim.bonds;
+  B.to_host();
+  BondSnapshot s;
+  for (Index k = 0; k < B.size(); ++k) {
+    s.state.push_back(B.state[k]);
+    s.status.push_back(B.status[k]);
+    s.F.push_back(B.F[k]); s.Ti.push_back(B.Ti[k]); s.Tj.push_back(B.Tj[k]);
+  }
+  return s;
+}
+void restore(Simulation& sim, const BondSnapshot& s) {
+  auto& B = sim.bonds;
+  for (Index k = 0; k < B.size(); ++k) {
+    B.state[k] = s.state[k]; B.status[k] = s.status[k];
+    B.F[k] = s.F[k]; B.Ti[k] = s.Ti[k]; B.Tj[k] = s.Tj[k];
+  }
+  B.to_device();
+}
+bool same_bits(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
+/// Runs the bond kernel at width W from the snapshot s; returns what it left.
+template <int W>
+BondSnapshot bonds_at_width(Simulation& sim, const BondSnapshot& s, double damping, bool& broke) {
+  restore(sim, s);
+  const K::BondOptions opt{true, damping};
+  broke = K::compute_bonds<K::BondV2Law, W>(sim.particles.view(), sim.bonds.view(), sim.settings.dt, opt);
+  return snapshot(sim);
+}
+}  // namespace
+
+// Loads, stored state, tension and shear failures, a broken bond left alone.
+TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's results bit for bit", "[bonds]") {
+  for (const double damping : {0.0, 0.3}) {
+    SECTION(damping > 0 ? "with bond dashpots" : "without dashpots") {
+      Simulation sim;
+      const double sigma = 2e7, tau = 2e7;
+      setup_tables(sim, bond_params(1.2e11, 5e10, sigma, tau, 1.3));
+      // 14 capsules in a line: 13 bonds, a count no width divides, so every width has a
+      // part-filled last batch
+      const int N = 14;
+      const double r = 1e-3, len = 8e-3, pitch = len + 0.06 * 2 * r;
+      for (int k = 0; k < N; ++k) add_element(sim, Vec3{k * pitch, 0, 0}, r, len, Vec3{1, 0.01 * (k % 2), 0});
+      REQUIRE(sim.create_bonds_by_contact(1.1) == N - 1);
+      std::mt19937 rng(7);
+      std::uniform_real_distribution<double> u(-1, 1);
+      for (int k = 0; k < N; ++k)
+        set_motion(sim, k, Vec3{0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)}, Vec3{20 * u(rng), 20 * u(rng), 20 * u(rng)},
+                   false);
+      sim.settings.dt = 0.02 * sim.time_step_info().stable_bound();
+      sim.settings.bond_damping = damping;
+      sim.initialize();
+      for (int s = 0; s < 200; ++s) sim.step();   // loads and rotated history in every channel
+      // some bonds just past their strengths, one already broken
+      BondSnapshot s0 = snapshot(sim);
+      const K::BondParams& bp = sim.bonds.params_of(0);
+      for (Index k = 0; k < sim.bonds.size(); ++k) {
+        if (k % 4 == 1) s0.state[k].fn = 1.5 * sigma * bp.A();
+        if (k % 4 == 2) s0.state[k].mn = 1.5 * tau * bp.J() / bp.RB;
+      }
+      s0.status[3] = K::kBondBrokenShear;
+      s0.F[3] = s0.Ti[3] = s0.Tj[3] = Vec3{0, 0, 0};
+      bool broke1 = false;
+      const BondSnapshot one = bonds_at_width<1>(sim, s0, damping, broke1);
+      CHECK(broke1);
+      const auto count = [&](unsigned char st) { return std::count(one.status.begin(), one.status.end(), st); };
+      CHECK(count(K::kBondBrokenTension) == 3);   // bonds 1, 5, 9
+      CHECK(count(K::kBondBrokenShear) == 1 + 3);   // 3, and 2, 6, 10
+      CHECK(count(K::kBondIntact) == N - 1 - 7);
+      CHECK(same_bits(&one.state[3], &s0.state[3], sizeof(K::BondState)));
+      double loads = 0;
+      for (const Vec3& f : one.F) loads += norm(f);
+      CHECK(loads > 0);
+      const auto compare = [&](const BondSnapshot& w, bool broke) {
+        const std::size_t nb = one.state.size();
+        CHECK(broke == broke1);
+        CHECK(same_bits(w.state.data(), one.state.data(), nb * sizeof(K::BondState)));
+        CHECK(same_bits(w.status.data(), one.status.data(), nb));
+        CHECK(same_bits(w.F.data(), one.F.data(), nb * sizeof(Vec3)));
+        CHECK(same_bits(w.Ti.data(), one.Ti.data(), nb * sizeof(Vec3)));
+        CHECK(same_bits(w.Tj.data(), one.Tj.data(), nb * sizeof(Vec3)));
+      };
+#if CULM_HAVE_PACK
+      bool b2 = false, b4 = false, b8 = false;
+      const BondSnapshot w2 = bonds_at_width<2>(sim, s0, damping, b2);
+      compare(w2, b2);
+      const BondSnapshot w4 = bonds_at_width<4>(sim, s0, damping, b4);
+      compare(w4, b4);
+      const BondSnapshot w8 = bonds_at_width<8>(sim, s0, damping, b8);
+      compare(w8, b8);
+#endif
+      std::printf("[bond lanes] %s: 13 bonds at widths 1, 2, 4, 8 (built for %d): bitwise equal\n",
+                  damping > 0 ? "dashpots" : "no dashpots", culm::math::kLanes);
     }
   }
 }

@@ -1,0 +1,126 @@
+#pragma once
+/// \file pack.hpp
+/// Pack<W>: W doubles that every arithmetic operation, root and comparison acts on lane
+/// by lane, in one SIMD instruction where the target has one (GCC/Clang vector types).
+/// A kernel written over a real type R (double or Pack<W>) computes W items at once on a
+/// CPU and one item per thread on a GPU, from the same source. Each lane's operations are
+/// the IEEE operations of the scalar code in the same order, so a lane's result is the
+/// scalar result bit for bit (as long as the compiler contracts neither into FMAs, as on
+/// the default x86-64 target, which has none).
+#include <cmath>
+#include <type_traits>
+
+#include "backends/backend.hpp"
+
+namespace culm::math {
+
+#if defined(__GNUC__) || defined(__clang__)
+#define CULM_HAVE_PACK 1
+#else
+#define CULM_HAVE_PACK 0
+#endif
+
+/// Lanes a host kernel packs (kernels over R = Real<kLanes>): one vector register of
+/// doubles (2 on the default x86-64 target, SSE2; 4 more would spill its 16 registers: the
+/// bond kernel took 55 % longer). A device backend runs one item per thread (1).
+#if !CULM_HAVE_PACK || (CULM_BACKEND_ID == CULM_BACKEND_KOKKOS && \
+                        (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL)))
+constexpr int kLanes = 1;
+#elif defined(__AVX512F__)
+constexpr int kLanes = 8;
+#elif defined(__AVX__)
+constexpr int kLanes = 4;
+#else
+constexpr int kLanes = 2;
+#endif
+
+template <int W> struct Pack;
+template <int W> struct PackMask;
+
+#if CULM_HAVE_PACK
+/// The vector types of W doubles and of their masks (a vector size cannot depend on a
+/// template parameter in GCC, hence one specialisation per width).
+template <int W> struct VectorOf;
+#define CULM_VECTOR_OF(W)                                                  \
+  template <> struct VectorOf<W> {                                        \
+    typedef double V __attribute__((vector_size(8 * W)));                 \
+    typedef long long M __attribute__((vector_size(8 * W)));              \
+  };
+CULM_VECTOR_OF(2)
+CULM_VECTOR_OF(4)
+CULM_VECTOR_OF(8)
+#undef CULM_VECTOR_OF
+
+/// Lane mask of a comparison of packs: all bits set in a lane where it holds.
+template <int W>
+struct PackMask {
+  typedef typename VectorOf<W>::M M;
+  M m;
+  CULM_INLINE friend PackMask operator|(PackMask a, PackMask b) { return {a.m | b.m}; }
+  CULM_INLINE friend PackMask operator&(PackMask a, PackMask b) { return {a.m & b.m}; }
+  CULM_INLINE friend PackMask operator!(PackMask a) { return {~a.m}; }
+  CULM_INLINE bool operator[](int l) const { return m[l] != 0; }
+  /// Whether the condition holds in any lane.
+  CULM_INLINE friend bool any(PackMask a) {
+    long long r = 0;
+    for (int l = 0; l < W; ++l) r |= a.m[l];
+    return r != 0;
+  }
+};
+
+template <int W>
+struct Pack {
+  typedef typename VectorOf<W>::V V;
+  V v;
+  CULM_INLINE Pack() : v(V{}) {}
+  CULM_INLINE Pack(double s) : v(V{} + s) {}   // broadcast (implicit: scalars mix with packs)
+  CULM_INLINE explicit Pack(V a) : v(a) {}
+  CULM_INLINE double operator[](int l) const { return v[l]; }
+  CULM_INLINE void set(int l, double s) { v[l] = s; }
+
+  CULM_INLINE friend Pack operator+(Pack a, Pack b) { return Pack(a.v + b.v); }
+  CULM_INLINE friend Pack operator-(Pack a, Pack b) { return Pack(a.v - b.v); }
+  CULM_INLINE friend Pack operator*(Pack a, Pack b) { return Pack(a.v * b.v); }
+  CULM_INLINE friend Pack operator/(Pack a, Pack b) { return Pack(a.v / b.v); }
+  CULM_INLINE friend Pack operator-(Pack a) { return Pack(-a.v); }
+  CULM_INLINE Pack& operator+=(Pack b) { v += b.v; return *this; }
+  CULM_INLINE Pack& operator-=(Pack b) { v -= b.v; return *this; }
+  CULM_INLINE Pack& operator*=(Pack b) { v *= b.v; return *this; }
+  CULM_INLINE friend PackMask<W> operator<(Pack a, Pack b) { return {a.v < b.v}; }
+  CULM_INLINE friend PackMask<W> operator>(Pack a, Pack b) { return {a.v > b.v}; }
+  CULM_INLINE friend PackMask<W> operator<=(Pack a, Pack b) { return {a.v <= b.v}; }
+  CULM_INLINE friend PackMask<W> operator>=(Pack a, Pack b) { return {a.v >= b.v}; }
+  // a loop the compiler turns into one vector root (math errno is off in this project)
+  CULM_INLINE friend Pack sqrt(Pack a) {
+    Pack r;
+    for (int l = 0; l < W; ++l) r.v[l] = std::sqrt(a.v[l]);
+    return r;
+  }
+  CULM_INLINE friend Pack fabs(Pack a) {
+    typedef typename PackMask<W>::M M;
+    return Pack(reinterpret_cast<V>(reinterpret_cast<M>(a.v) & (M{} + 0x7fffffffffffffffLL)));
+  }
+  /// c ? a : b lane by lane.
+  CULM_INLINE friend Pack select(PackMask<W> c, Pack a, Pack b) { return Pack(c.m ? a.v : b.v); }
+};
+#endif
+
+/// The real type of a kernel over W lanes: double for one.
+template <int W> struct RealOf { using type = Pack<W>; };
+template <> struct RealOf<1> { using type = double; };
+template <int W> using Real = typename RealOf<W>::type;
+
+/// c ? a : b for scalars (both are evaluated, as for packs).
+CULM_INLINE double select(bool c, double a, double b) { return c ? a : b; }
+CULM_INLINE bool any(bool c) { return c; }
+/// Lane l of a condition (a scalar has one).
+CULM_INLINE bool lane(bool c, int) { return c; }
+CULM_INLINE bool lane(int c, int) { return c != 0; }   // a combination of scalar conditions
+template <int W> CULM_INLINE bool lane(PackMask<W> c, int l) { return c[l]; }
+/// Lane l of a value, and setting it.
+CULM_INLINE double lane(double v, int) { return v; }
+template <int W> CULM_INLINE double lane(Pack<W> v, int l) { return v[l]; }
+CULM_INLINE void set_lane(double& v, int, double s) { v = s; }
+template <int W> CULM_INLINE void set_lane(Pack<W>& v, int l, double s) { v.set(l, s); }
+
+}  // namespace culm::math
