@@ -8,7 +8,9 @@
 /// scalar result bit for bit (as long as the compiler contracts neither into FMAs, as on
 /// the default x86-64 target, which has none).
 #include <cmath>
+#include <cstdlib>
 #include <type_traits>
+#include <utility>
 
 #include "backends/backend.hpp"
 
@@ -21,8 +23,8 @@ namespace culm::math {
 #endif
 
 /// Lanes a host kernel packs (kernels over R = Real<kLanes>): one vector register of
-/// doubles (2 on the default x86-64 target, SSE2; 4 more would spill its 16 registers: the
-/// bond kernel took 55 % longer). A device backend runs one item per thread (1).
+/// doubles (2 on the default x86-64 target, SSE2: 4 spill its 16 registers, and the bond
+/// kernel takes about 50 % longer). A device backend runs one item per thread (1).
 #if !CULM_HAVE_PACK || (CULM_BACKEND_ID == CULM_BACKEND_KOKKOS && \
                         (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL)))
 constexpr int kLanes = 1;
@@ -32,6 +34,26 @@ constexpr int kLanes = 8;
 constexpr int kLanes = 4;
 #else
 constexpr int kLanes = 2;
+#endif
+
+/// Host kernels may also be compiled for AVX2 (4 lanes in 16 registers of 4 doubles, without
+/// FMA, so each lane's operations stay those of the scalar code) and take that path at run
+/// time where the CPU has it: on a build for the default x86-64 target with GCC, where no
+/// device runs the kernels. CULM_NO_AVX2=1 in the environment keeps the default path.
+#if CULM_HAVE_PACK && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__AVX2__) && \
+    !(CULM_BACKEND_ID == CULM_BACKEND_KOKKOS &&                                                        \
+      (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL)))
+#define CULM_HAVE_AVX2_DISPATCH 1
+#define CULM_TARGET_AVX2 __attribute__((target("avx2")))
+inline bool cpu_has_avx2() {
+  static const bool on = [] {
+    const char* off = std::getenv("CULM_NO_AVX2");
+    return __builtin_cpu_supports("avx2") && !(off && off[0] == '1');
+  }();
+  return on;
+}
+#else
+#define CULM_HAVE_AVX2_DISPATCH 0
 #endif
 
 template <int W> struct Pack;
@@ -76,7 +98,6 @@ struct Pack {
   CULM_INLINE Pack(double s) : v(V{} + s) {}   // broadcast (implicit: scalars mix with packs)
   CULM_INLINE explicit Pack(V a) : v(a) {}
   CULM_INLINE double operator[](int l) const { return v[l]; }
-  CULM_INLINE void set(int l, double s) { v[l] = s; }
 
   CULM_INLINE friend Pack operator+(Pack a, Pack b) { return Pack(a.v + b.v); }
   CULM_INLINE friend Pack operator-(Pack a, Pack b) { return Pack(a.v - b.v); }
@@ -105,6 +126,23 @@ struct Pack {
 };
 #endif
 
+#if CULM_HAVE_PACK
+template <int W, class F, std::size_t... L>
+CULM_INLINE Pack<W> from_lanes_(F&& f, std::index_sequence<L...>) {
+  return Pack<W>(typename Pack<W>::V{f(static_cast<int>(L))...});
+}
+#endif
+/// The pack whose lane l is f(l) (f(0) for one lane), built in registers: writing lanes one
+/// by one goes through memory, and reading the whole vector back then stalls on the
+/// partial stores.
+template <int W, class F>
+CULM_INLINE auto from_lanes(F&& f) {
+  if constexpr (W == 1) return static_cast<double>(f(0));
+#if CULM_HAVE_PACK
+  else return from_lanes_<W>(f, std::make_index_sequence<W>{});
+#endif
+}
+
 /// The real type of a kernel over W lanes: double for one.
 template <int W> struct RealOf { using type = Pack<W>; };
 template <> struct RealOf<1> { using type = double; };
@@ -117,10 +155,8 @@ CULM_INLINE bool any(bool c) { return c; }
 CULM_INLINE bool lane(bool c, int) { return c; }
 CULM_INLINE bool lane(int c, int) { return c != 0; }   // a combination of scalar conditions
 template <int W> CULM_INLINE bool lane(PackMask<W> c, int l) { return c[l]; }
-/// Lane l of a value, and setting it.
+/// Lane l of a value.
 CULM_INLINE double lane(double v, int) { return v; }
 template <int W> CULM_INLINE double lane(Pack<W> v, int l) { return v[l]; }
-CULM_INLINE void set_lane(double& v, int, double s) { v = s; }
-template <int W> CULM_INLINE void set_lane(Pack<W>& v, int l, double s) { v.set(l, s); }
 
 }  // namespace culm::math

@@ -147,22 +147,87 @@ struct BondOptions {
 /// Vector of W lanes from v(idx[l]) (a scalar for W = 1).
 template <int W>
 CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const int* idx) {
-  math::Vec3T<math::Real<W>> r;
-  for (int l = 0; l < W; ++l) {
-    const Vec3 a = v(idx[l]);
-    math::set_lane(r.x, l, a.x); math::set_lane(r.y, l, a.y); math::set_lane(r.z, l, a.z);
-  }
-  return r;
+  return {math::from_lanes<W>([&](int l) { return v(idx[l]).x; }),
+          math::from_lanes<W>([&](int l) { return v(idx[l]).y; }),
+          math::from_lanes<W>([&](int l) { return v(idx[l]).z; })};
 }
 template <int W>
 CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const int* idx) {
-  math::Real<W> r;
-  for (int l = 0; l < W; ++l) math::set_lane(r, l, v(idx[l]));
-  return r;
+  return math::from_lanes<W>([&](int l) { return v(idx[l]); });
 }
 template <int W>
 CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
   return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
+}
+
+/// One batch of W bonds of compute_bonds (below).
+template <class Law, int W>
+CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index batch,
+                            int& any) {
+  using R = math::Real<W>;
+  using V = math::Vec3T<R>;
+  using namespace math;
+  // the batch's bonds; past the end, its last bond again (computed, not stored)
+  Index k[W];
+  int I[W], J[W], live = 0;
+  for (int l = 0; l < W; ++l) {
+    k[l] = min(batch * W + l, b.n - 1);
+    I[l] = b.i(k[l]);
+    J[l] = b.j(k[l]);
+    if (batch * W + l < b.n && b.status(k[l]) == kBondIntact) live |= 1 << l;
+  }
+  if (live == 0) return;
+  // each field's lanes in registers (from_lanes)
+  const auto lanes = [&](auto f) { return from_lanes<W>(f); };
+  const auto set = [&](int l) -> const BondParams& { return b.sets(b.param(k[l])); };
+  BondParamsT<R> bp;
+  bp.kn = lanes([&](int l) { return set(l).kn; });
+  bp.kt = lanes([&](int l) { return set(l).kt; });
+  bp.kb = lanes([&](int l) { return set(l).kb; });
+  bp.ktw = lanes([&](int l) { return set(l).ktw; });
+  bp.RB = lanes([&](int l) { return set(l).RB; });
+  bp.sigma_lim = lanes([&](int l) { return set(l).sigma_lim; });
+  bp.tau_lim = lanes([&](int l) { return set(l).tau_lim; });
+  BondStateT<R> s;
+  s.fn = lanes([&](int l) { return b.state(k[l]).fn; });
+  s.mn = lanes([&](int l) { return b.state(k[l]).mn; });
+  s.ft = {lanes([&](int l) { return b.state(k[l]).ft.x; }), lanes([&](int l) { return b.state(k[l]).ft.y; }),
+          lanes([&](int l) { return b.state(k[l]).ft.z; })};
+  s.mt = {lanes([&](int l) { return b.state(k[l]).mt.x; }), lanes([&](int l) { return b.state(k[l]).mt.y; }),
+          lanes([&](int l) { return b.state(k[l]).mt.z; })};
+  const R si_anchor = lanes([&](int l) { return b.anchor_i(k[l]); });
+  const R sj_anchor = lanes([&](int l) { return b.anchor_j(k[l]); });
+  R sm = 0.0, sI = 0.0;
+  if (opt.damping > 0) {
+    bp.sqrt_kn = lanes([&](int l) { return set(l).sqrt_kn; });
+    bp.sqrt_kt = lanes([&](int l) { return set(l).sqrt_kt; });
+    bp.sqrt_kb = lanes([&](int l) { return set(l).sqrt_kb; });
+    bp.sqrt_ktw = lanes([&](int l) { return set(l).sqrt_ktw; });
+    sm = lanes([&](int l) { return b.sqrt_mstar(k[l]); });
+    sI = lanes([&](int l) { return b.sqrt_istar(k[l]); });
+  }
+  const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
+  const BondGeomT<R> g = bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I),
+                                       xj, gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
+  BondLoadsT<R> out;
+  const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
+                              gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
+                              opt.damping, sm, sI, out);
+  for (int l = 0; l < W; ++l) {
+    if (!(live >> l & 1)) continue;
+    const Index m = k[l];
+    if (lane(st.tension, l) || lane(st.shear, l)) {
+      b.status(m) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
+      b.F(m) = Vec3{0, 0, 0}; b.Ti(m) = Vec3{0, 0, 0}; b.Tj(m) = Vec3{0, 0, 0};
+      any = 1;
+      continue;
+    }
+    BondState& t = b.state(m);
+    t.fn = lane(s.fn, l); t.mn = lane(s.mn, l);
+    t.ft = lane_of<W>(s.ft, l); t.mt = lane_of<W>(s.mt, l);
+    b.F(m) = lane_of<W>(out.force_i, l); b.Ti(m) = lane_of<W>(out.torque_i, l);
+    b.Tj(m) = lane_of<W>(out.torque_j, l);
+  }
 }
 
 /// Step 5: the incremental bond update and failure check over intact bonds, W bonds at a
@@ -172,64 +237,19 @@ CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
 template <class Law, int W = math::kLanes>
 bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt,
                    backend::Balance* bal = nullptr) {
-  using R = math::Real<W>;
-  using V = math::Vec3T<R>;
   int broke = 0;
+#if CULM_HAVE_AVX2_DISPATCH
+  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+    const Index nb4 = (b.n + 3) / 4;
+    backend::parallel_reduce("culm::bonds", nb4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
+      bond_batch<Law, 4>(p, b, dt, opt, batch, any);
+    }, backend::Max<int>(broke), 4, bal);
+    return broke > 0;
+  }
+#endif
   const Index nbatch = (b.n + W - 1) / W;
   backend::parallel_reduce("culm::bonds", nbatch, CULM_LAMBDA(Index batch, int& any) {
-    using namespace math;
-    // the batch's bonds; past the end, its last bond again (computed, not stored)
-    Index k[W];
-    int I[W], J[W], live = 0;
-    for (int l = 0; l < W; ++l) {
-      k[l] = min(batch * W + l, b.n - 1);
-      I[l] = b.i(k[l]);
-      J[l] = b.j(k[l]);
-      if (batch * W + l < b.n && b.status(k[l]) == kBondIntact) live |= 1 << l;
-    }
-    if (live == 0) return;
-    BondParamsT<R> bp;
-    BondStateT<R> s;
-    R si_anchor, sj_anchor, sm = 0.0, sI = 0.0;
-    for (int l = 0; l < W; ++l) {
-      const BondParams& q = b.sets(b.param(k[l]));
-      set_lane(bp.kn, l, q.kn); set_lane(bp.kt, l, q.kt); set_lane(bp.kb, l, q.kb); set_lane(bp.ktw, l, q.ktw);
-      set_lane(bp.RB, l, q.RB); set_lane(bp.sigma_lim, l, q.sigma_lim); set_lane(bp.tau_lim, l, q.tau_lim);
-      const BondState& t = b.state(k[l]);
-      set_lane(s.fn, l, t.fn); set_lane(s.mn, l, t.mn);
-      set_lane(s.ft.x, l, t.ft.x); set_lane(s.ft.y, l, t.ft.y); set_lane(s.ft.z, l, t.ft.z);
-      set_lane(s.mt.x, l, t.mt.x); set_lane(s.mt.y, l, t.mt.y); set_lane(s.mt.z, l, t.mt.z);
-      set_lane(si_anchor, l, b.anchor_i(k[l]));
-      set_lane(sj_anchor, l, b.anchor_j(k[l]));
-      if (opt.damping > 0) {
-        set_lane(bp.sqrt_kn, l, q.sqrt_kn); set_lane(bp.sqrt_kt, l, q.sqrt_kt);
-        set_lane(bp.sqrt_kb, l, q.sqrt_kb); set_lane(bp.sqrt_ktw, l, q.sqrt_ktw);
-        set_lane(sm, l, b.sqrt_mstar(k[l]));
-        set_lane(sI, l, b.sqrt_istar(k[l]));
-      }
-    }
-    const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
-    const BondGeomT<R> g = bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I),
-                                         xj, gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
-    BondLoadsT<R> out;
-    const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
-                                gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
-                                opt.damping, sm, sI, out);
-    for (int l = 0; l < W; ++l) {
-      if (!(live >> l & 1)) continue;
-      const Index m = k[l];
-      if (lane(st.tension, l) || lane(st.shear, l)) {
-        b.status(m) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
-        b.F(m) = Vec3{0, 0, 0}; b.Ti(m) = Vec3{0, 0, 0}; b.Tj(m) = Vec3{0, 0, 0};
-        any = 1;
-        continue;
-      }
-      BondState& t = b.state(m);
-      t.fn = lane(s.fn, l); t.mn = lane(s.mn, l);
-      t.ft = lane_of<W>(s.ft, l); t.mt = lane_of<W>(s.mt, l);
-      b.F(m) = lane_of<W>(out.force_i, l); b.Ti(m) = lane_of<W>(out.torque_i, l);
-      b.Tj(m) = lane_of<W>(out.torque_j, l);
-    }
+    bond_batch<Law, W>(p, b, dt, opt, batch, any);
   }, backend::Max<int>(broke), W, bal);
   return broke > 0;
 }

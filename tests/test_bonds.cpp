@@ -799,8 +799,14 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       const BondSnapshot w8 = bonds_at_width<8>(sim, s0, damping, b8);
       compare(w8, b8);
 #endif
-      std::printf("[bond lanes] %s: 13 bonds at widths 1, 2, 4, 8 (built for %d): bitwise equal\n",
-                  damping > 0 ? "dashpots" : "no dashpots", culm::math::kLanes);
+#if CULM_HAVE_AVX2_DISPATCH
+      const bool avx2 = culm::math::cpu_has_avx2();
+#else
+      const bool avx2 = false;
+#endif
+      // the build's own width, kLanes, runs as 4 lanes in AVX2 where the CPU has it
+      std::printf("[bond lanes] %s: 13 bonds at widths 1, 2, 4, 8 (built for %d%s): bitwise equal\n",
+                  damping > 0 ? "dashpots" : "no dashpots", culm::math::kLanes, avx2 ? ", run as 4 in AVX2" : "");
     }
   }
 }
