@@ -33,6 +33,16 @@ CULM_INLINE double restitution_beta(double e) {
   return l / sqrt(l * l + pi * pi);
 }
 
+/// The parameters the law reads, over a real type R: double, or a pack of several pairs'
+/// (pack.hpp).
+template <class R>
+struct ContactLawParams {
+  R Estar = 0, Gstar = 0, beta = 0, mu_s = 0, kt_kn = 0;
+};
+CULM_INLINE ContactLawParams<double> law_params(const ContactParams& p) {
+  return {p.Estar, p.Gstar, p.beta, p.mu_s, p.kt_kn};
+}
+
 struct HertzMindlinLaw {
   /// Hertz elastic normal force 4/3 E* sqrt(R*) delta^1.5.
   CULM_INLINE static double normal_elastic(double Estar, double Rstar, double delta) {
@@ -43,28 +53,38 @@ struct HertzMindlinLaw {
   /// Force on body i at a contact with unit normal n (i -> j), overlap delta > 0,
   /// contact-point relative velocity vrel = v_i - v_j, updating the shear history.
   /// Returns the force on i; fn_hertz receives |elastic normal force| (for rolling friction).
-  CULM_INLINE static Vec3 force(const ContactParams& p, double Rstar, double mstar, double delta,
-                                Vec3 n, Vec3 vrel, double dt, Vec3& shear, double& fn_hertz) {
+  CULM_INLINE static Vec3 force(const ContactParams& p, double Rstar, double mstar, double delta, Vec3 n,
+                                Vec3 vrel, double dt, Vec3& shear, double& fn_hertz) {
+    return force(law_params(p), Rstar, mstar, delta, n, vrel, dt, shear, fn_hertz);
+  }
+  /// The same for R = double or for the lanes of a pack (each lane as the scalar law).
+  template <class R>
+  CULM_INLINE static math::Vec3T<R> force(const ContactLawParams<R>& p, R Rstar, R mstar, R delta,
+                                          math::Vec3T<R> n, math::Vec3T<R> vrel, double dt,
+                                          math::Vec3T<R>& shear, R& fn_hertz) {
     using namespace math;
-    const double sqrt_rd = sqrt(Rstar * delta);
-    const double Sn = 2.0 * p.Estar * sqrt_rd;
-    const double St = 8.0 * p.Gstar * sqrt_rd;
-    const double damp = -2.0 * 0.9128709291752769 * p.beta;  // 2 sqrt(5/6) |beta|
-    const double vn = dot(vrel, n);                           // > 0 approaching
-    const double fe = (2.0 / 3.0) * Sn * delta;                // = 4/3 E* sqrt(R*) delta^1.5
-    const double dn = damp * sqrt(Sn * mstar);                 // normal damping coefficient
-    const double fn = fe + dn * vn;                            // repulsive > 0
+    using V = Vec3T<R>;
+    const R sqrt_rd = sqrt(Rstar * delta);
+    const R Sn = 2.0 * p.Estar * sqrt_rd;
+    const R St = 8.0 * p.Gstar * sqrt_rd;
+    const R damp = (-2.0 * 0.9128709291752769) * p.beta;  // 2 sqrt(5/6) |beta|
+    const R vn = dot(vrel, n);                           // > 0 approaching
+    const R fe = (2.0 / 3.0) * Sn * delta;                // = 4/3 E* sqrt(R*) delta^1.5
+    const R dn = damp * sqrt(Sn * mstar);                 // normal damping coefficient
+    const R fn = fe + dn * vn;                            // repulsive > 0
     fn_hertz = fe;
-    const Vec3 vt = vrel - vn * n;
+    const V vt = vrel - vn * n;
     shear += dt * vt;
     shear -= dot(shear, n) * n;
-    Vec3 ft = -St * shear;
-    const double ft2 = norm2(ft), lim = p.mu_s * fabs(fn);
-    if (ft2 > lim * lim) {
-      ft = (lim / sqrt(ft2)) * ft;
-      shear = (St > 0) ? (-1.0 / St) * ft : Vec3{0, 0, 0};
-    } else {
-      ft -= (dn * p.kt_kn) * vt;                                // damp sqrt(St m*)
+    const V ft_el = -St * shear;
+    const R ft2 = norm2(ft_el), lim = p.mu_s * fabs(fn);
+    const auto slip = ft2 > lim * lim;
+    V ft = ft_el - (dn * p.kt_kn) * vt;                     // damp sqrt(St m*)
+    if (any(slip)) {
+      // Coulomb limit: the elastic force scaled back to mu_s |fn|, the history with it
+      const V ft_slip = (lim / sqrt(ft2)) * ft_el;
+      ft = select(slip, ft_slip, ft);
+      shear = select(slip, select(St > R(0), (-1.0 / St) * ft_slip, V{}), shear);
     }
     return ft - fn * n;
   }
@@ -75,6 +95,13 @@ struct HertzMindlinLaw {
     const double w = norm(omega);
     if (w < 1e-12 || mu_r <= 0) return Vec3{0, 0, 0};
     return (-mu_r * fn_hertz * arm / w) * omega;
+  }
+  /// The same in the lanes of a pack (zero where omega or mu_r is).
+  template <class R>
+  CULM_INLINE static math::Vec3T<R> rolling_torque(R mu_r, R fn_hertz, R arm, math::Vec3T<R> omega) {
+    using namespace math;
+    const R w = norm(omega);
+    return select((!(w < R(1e-12))) & (!(mu_r <= R(0))), (-mu_r * fn_hertz * arm / w) * omega, Vec3T<R>{});
   }
 };
 

@@ -79,20 +79,128 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
   return maxd2;
 }
 
+/// Vector of W lanes from v(idx[l]) (a scalar for W = 1).
+template <int W, class I>
+CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const I* idx) {
+  return {math::from_lanes<W>([&](int l) { return v(idx[l]).x; }),
+          math::from_lanes<W>([&](int l) { return v(idx[l]).y; }),
+          math::from_lanes<W>([&](int l) { return v(idx[l]).z; })};
+}
+template <int W, class I>
+CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const I* idx) {
+  return math::from_lanes<W>([&](int l) { return v(idx[l]); });
+}
+template <int W>
+CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
+  return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
+}
+
+/// W candidate pairs of spheres at once (compute_pair_contacts where no particle has a
+/// straight part): each lane computes what the scalar kernel below computes for two
+/// spheres, bit for bit. A batch with no touching pair does not load the velocities.
+template <class Law, int W>
+CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
+                                   Index batch) {
+  using R = math::Real<W>;
+  using V = math::Vec3T<R>;
+  using namespace math;
+  Index k[W];
+  int I[W], J[W];
+  for (int l = 0; l < W; ++l) {
+    k[l] = min(batch * W + l, c.n - 1);   // past the end: the last pair again, not stored
+    I[l] = c.i(k[l]);
+    J[l] = c.j(k[l]);
+  }
+  const auto lanes = [&](auto f) { return from_lanes<W>(f); };
+  const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
+  const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
+  const V D = xj - xi;
+  const R rs = ri + rj;
+  const R d2 = norm2(D);
+  // a candidate that is apart is decided on the squared distance, without the root
+  const auto near = !(d2 >= rs * rs);
+  int touch = 0;
+  if (any(near)) {
+    const R dist = sqrt(d2);
+    const R overlap = (ri + rj) - dist;
+    const auto t = near & (overlap > R(0));
+    for (int l = 0; l < W; ++l) if (lane(t, l) && batch * W + l < c.n) touch |= 1 << l;
+    if (touch) {
+      // the normal of two concentric spheres is +z (contact_of_closest)
+      const V nrm = select(dist > 1e-14 * (ri + rj), D / dist, V{R(0), R(0), R(1)});
+      const V point = xi + (ri - 0.5 * overlap) * nrm;
+      const V ai = point - xi, aj = point - xj;
+      const V wi = gather_lanes<W>(p.w, I), wj = gather_lanes<W>(p.w, J);
+      const V vrel = (gather_lanes<W>(p.v, I) + cross(wi, ai)) - (gather_lanes<W>(p.v, J) + cross(wj, aj));
+      const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), rsum = ri + rj, msum = mi + mj;
+      const R inv = 1.0 / (rsum * msum);
+      const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rsum * inv;
+      const auto param = [&](int l) -> const ContactParams& { return tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l])); };
+      const ContactLawParams<R> cp{lanes([&](int l) { return param(l).Estar; }),
+                                   lanes([&](int l) { return param(l).Gstar; }),
+                                   lanes([&](int l) { return param(l).beta; }),
+                                   lanes([&](int l) { return param(l).mu_s; }),
+                                   lanes([&](int l) { return param(l).kt_kn; })};
+      const R mu_r = lanes([&](int l) { return param(l).mu_r; });
+      V sh = gather_lanes<W>(c.shear, k);
+      R fnh = 0.0;
+      const V F = Law::force(cp, Rstar, mstar, overlap, nrm, vrel, dt, sh, fnh);
+      V Ti = cross(ai, F), Tj = cross(aj, -F);
+      const auto roll = mu_r > R(0);
+      if (any(roll)) {
+        Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm(ai), wi), Ti);
+        Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm(aj), wj), Tj);
+      }
+      for (int l = 0; l < W; ++l) {
+        if (!(touch >> l & 1)) continue;
+        const Index m = k[l];
+        c.touching(m) = 1;
+        c.shear(m) = lane_of<W>(sh, l);
+        Vec3& Fm = c.F(m);   // component by component (see compute_pair_contacts)
+        Fm.x = lane(F.x, l); Fm.y = lane(F.y, l); Fm.z = lane(F.z, l);
+        c.Ti(m) = lane_of<W>(Ti, l);
+        c.Tj(m) = lane_of<W>(Tj, l);
+      }
+    }
+  }
+  for (int l = 0; l < W; ++l) {
+    const Index m = k[l];
+    // a pair that was apart at the last step already holds zero loads and history
+    if ((touch >> l & 1) || batch * W + l >= c.n || !c.touching(m)) continue;
+    c.shear(m) = Vec3{0, 0, 0};
+    c.touching(m) = 0;
+    c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
+  }
+}
+
 /// Step 3: capsule-capsule contacts over candidate pairs with the law's force. bal: the
-/// loop's split among threads (touching pairs cost several times an apart one).
-template <class Law>
+/// loop's split among threads (touching pairs cost several times an apart one). Where no
+/// particle has a straight part (c.capsules false), W pairs of spheres at a time
+/// (sphere_pair_batch; tests/test_hertz.cpp compares it with the general loop bit for bit).
+template <class Law, int W = math::kLanes>
 void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
                            backend::Balance* bal = nullptr) {
-  // spheres only (no particle with hl > 0): a pair's lengths hl are neither loaded nor tested
-  const bool capsules = c.capsules;
+  if (!c.capsules) {
+#if CULM_HAVE_AVX2_DISPATCH
+    if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+      backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
+        sphere_pair_batch<Law, 4>(p, c, tab, dt, batch);
+      }, 4, bal);
+      return;
+    }
+#endif
+    backend::parallel_for("culm::pair_contacts", (c.n + W - 1) / W, CULM_LAMBDA(Index batch) {
+      sphere_pair_batch<Law, W>(p, c, tab, dt, batch);
+    }, W, bal);
+    return;
+  }
   backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
     using namespace math;
     const int i = c.i(k), j = c.j(k);
     const double ri = p.radius(i), rj = p.radius(j);
     // the closest axis points: the centres of two spheres, otherwise of the axis segments
     Vec3 C1 = p.x(i), C2 = p.x(j), di{0, 0, 0}, dj{0, 0, 0};
-    if (capsules && (p.hl(i) > 0 || p.hl(j) > 0)) {
+    if (p.hl(i) > 0 || p.hl(j) > 0) {
       const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
       const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
       const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
@@ -143,22 +251,6 @@ struct BondOptions {
   bool moment_feedback = true;
   double damping = 0;
 };
-
-/// Vector of W lanes from v(idx[l]) (a scalar for W = 1).
-template <int W>
-CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const int* idx) {
-  return {math::from_lanes<W>([&](int l) { return v(idx[l]).x; }),
-          math::from_lanes<W>([&](int l) { return v(idx[l]).y; }),
-          math::from_lanes<W>([&](int l) { return v(idx[l]).z; })};
-}
-template <int W>
-CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const int* idx) {
-  return math::from_lanes<W>([&](int l) { return v(idx[l]); });
-}
-template <int W>
-CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
-  return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
-}
 
 /// One batch of W bonds of compute_bonds (below).
 template <class Law, int W>

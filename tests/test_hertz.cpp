@@ -7,6 +7,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -408,4 +410,61 @@ TEST_CASE("EDEM standard rolling friction: a sphere rolling without slip deceler
                 100 * (a / expected - 1), max_slip);
   CHECK(a == Approx(expected).epsilon(0.02));
   CHECK(max_slip < 0.01 * v0);  // it rolls: the contact point does not slide
+}
+
+TEST_CASE("spheres in SIMD lanes: a bed of spheres steps bit for bit as through the general capsule pair loop "
+          "(friction slip, rolling friction, two materials, contacts made and lost)",
+          "[hertz][lanes]") {
+  // Two runs of the same sphere bed: alone, every particle is a sphere and the pair kernel
+  // takes the sphere lanes; with one capsule far away (no candidate of any sphere) it takes
+  // the general loop. The spheres must come out bitwise the same.
+  const auto run = [](bool with_capsule, Index& touching_min, Index& touching_max) {
+    Simulation sim;
+    T::setup_tables(sim, {T::internode(), T::steel()}, T::coefficients(0.5, 0.05, 0.0));
+    sim.tables.set_contact(0, 0, 1, PairCoefficients{0.6, 0.3, 0.05, true});   // rolling friction on 0-1 only
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> u(-1, 1);
+    const double r = 1e-3, pitch = 1.96e-3;
+    for (int a = 0; a < 6; ++a)
+      for (int b = 0; b < 6; ++b)
+        for (int c = 0; c < 5; ++c) {
+          const Vec3 x{a * pitch + 0.05 * r * u(rng), b * pitch + 0.05 * r * u(rng), c * pitch + 0.05 * r * u(rng)};
+          const Vec3 v{0.3 * u(rng), 0.3 * u(rng), 0.3 * u(rng)}, w{300 * u(rng), 300 * u(rng), 300 * u(rng)};
+          sim.particles.add(T::sphere(sim, (a + b + c) % 2, x, r * (1 + 0.1 * u(rng)), v, w));
+        }
+    if (with_capsule) sim.particles.add(T::capsule(sim, 0, Vec3{1.0, 1.0, 1.0}, Vec3{1, 0, 0}, r, 6e-3));
+    sim.settings.dt = 2e-8;
+    sim.initialize();
+    touching_min = 1 << 30;
+    touching_max = 0;
+    for (int s = 0; s < 400; ++s) {
+      sim.step();
+      if (s % 20 == 0) {
+        const Index t = sim.touching_pairs();
+        touching_min = std::min(touching_min, t);
+        touching_max = std::max(touching_max, t);
+      }
+    }
+    sim.particles.to_host();
+    std::vector<double> state;
+    for (Index k = 0; k < 180; ++k) {
+      const auto& P = sim.particles;
+      for (const Vec3& a : {P.x[k], P.v[k], P.w[k], P.L[k]}) state.insert(state.end(), {a.x, a.y, a.z});
+    }
+    return state;
+  };
+  Index tmin_l, tmax_l, tmin_g, tmax_g;
+  const std::vector<double> lanes = run(false, tmin_l, tmax_l), general = run(true, tmin_g, tmax_g);
+  REQUIRE(lanes.size() == general.size());
+  std::size_t differ = 0;
+  for (std::size_t k = 0; k < lanes.size(); ++k)
+    if (std::memcmp(&lanes[k], &general[k], sizeof(double)) != 0) ++differ;
+  CHECK(differ == 0);
+  CHECK(tmin_l == tmin_g);
+  CHECK(tmax_l == tmax_g);
+  CHECK(tmin_l > 50);              // a bed in contact...
+  CHECK(tmax_l - tmin_l > 10);     // ...whose contacts change
+  std::printf("[sphere lanes] 180 spheres, 400 steps: %zu of %zu state values differ from the general loop "
+              "(touching pairs %lld..%lld)\n",
+              differ, lanes.size(), static_cast<long long>(tmin_l), static_cast<long long>(tmax_l));
 }
