@@ -135,7 +135,9 @@ CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, con
       const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), rsum = ri + rj, msum = mi + mj;
       const R inv = 1.0 / (rsum * msum);
       const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rsum * inv;
-      const auto param = [&](int l) -> const ContactParams& { return tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l])); };
+      const auto param = [&](int l) -> const ContactParams& {
+        return tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
+      };
       const ContactLawParams<R> cp{lanes([&](int l) { return param(l).Estar; }),
                                    lanes([&](int l) { return param(l).Gstar; }),
                                    lanes([&](int l) { return param(l).beta; }),
