@@ -27,6 +27,13 @@ endif()
 # error branch in the kernels' inner loops.
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-math-errno>)
 
+# Packs of 4 or 8 doubles (backends/pack.hpp) are vector types wider than the default
+# target's registers; every function taking one is inlined, so GCC's note that passing
+# them by value changed ABI in GCC 4.6 concerns no call that exists.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-psabi>)
+endif()
+
 set(CULM_WARNINGS -Wall -Wextra -Wshadow)
 if(CULM_WERROR)
   list(APPEND CULM_WARNINGS -Werror)

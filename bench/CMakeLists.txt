@@ -6,3 +6,6 @@ foreach(src ${CULM_BENCH_SOURCES})
   target_link_libraries(${name} PRIVATE culm::calib)
   target_compile_options(${name} PRIVATE ${CULM_WARNINGS})
 endforeach()
+# the triad measures the bandwidth at 1 and 2 threads whatever culm's own backend is
+find_package(OpenMP REQUIRED)
+target_link_libraries(triad PRIVATE OpenMP::OpenMP_CXX)
