@@ -22,11 +22,18 @@ namespace culm::math {
 #define CULM_HAVE_PACK 0
 #endif
 
+/// Whether the kernels may run on a device (a Kokkos build with a GPU backend).
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS && \
+    (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL))
+#define CULM_DEVICE_KERNELS 1
+#else
+#define CULM_DEVICE_KERNELS 0
+#endif
+
 /// Lanes a host kernel packs (kernels over R = Real<kLanes>): one vector register of
 /// doubles (2 on the default x86-64 target, SSE2: 4 spill its 16 registers, and the bond
 /// kernel takes about 50 % longer). A device backend runs one item per thread (1).
-#if !CULM_HAVE_PACK || (CULM_BACKEND_ID == CULM_BACKEND_KOKKOS && \
-                        (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL)))
+#if !CULM_HAVE_PACK || CULM_DEVICE_KERNELS
 constexpr int kLanes = 1;
 #elif defined(__AVX512F__)
 constexpr int kLanes = 8;
@@ -41,8 +48,7 @@ constexpr int kLanes = 2;
 /// time where the CPU has it: on a build for the default x86-64 target with GCC, where no
 /// device runs the kernels. CULM_NO_AVX2=1 in the environment keeps the default path.
 #if CULM_HAVE_PACK && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__AVX2__) && \
-    !(CULM_BACKEND_ID == CULM_BACKEND_KOKKOS &&                                                        \
-      (defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP) || defined(KOKKOS_ENABLE_SYCL)))
+    !CULM_DEVICE_KERNELS
 #define CULM_HAVE_AVX2_DISPATCH 1
 #define CULM_TARGET_AVX2 __attribute__((target("avx2")))
 inline bool cpu_has_avx2() {

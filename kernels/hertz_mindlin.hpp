@@ -89,14 +89,8 @@ struct HertzMindlinLaw {
     return ft - fn * n;
   }
 
-  /// EDEM standard rolling friction on one body: -mu_r Fn R_i omega_hat_i.
-  CULM_INLINE static Vec3 rolling_torque(double mu_r, double fn_hertz, double arm, Vec3 omega) {
-    using namespace math;
-    const double w = norm(omega);
-    if (w < 1e-12 || mu_r <= 0) return Vec3{0, 0, 0};
-    return (-mu_r * fn_hertz * arm / w) * omega;
-  }
-  /// The same in the lanes of a pack (zero where omega or mu_r is).
+  /// EDEM standard rolling friction on one body: -mu_r Fn R_i omega_hat_i; zero where
+  /// omega or mu_r is (for one body, R = double, or in the lanes of a pack).
   template <class R>
   CULM_INLINE static math::Vec3T<R> rolling_torque(R mu_r, R fn_hertz, R arm, math::Vec3T<R> omega) {
     using namespace math;

@@ -122,19 +122,20 @@ CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, con
   int touch = 0;
   if (any(near)) {
     const R dist = sqrt(d2);
-    const R overlap = (ri + rj) - dist;
+    const R overlap = rs - dist;
     const auto t = near & (overlap > R(0));
     for (int l = 0; l < W; ++l) if (lane(t, l) && batch * W + l < c.n) touch |= 1 << l;
     if (touch) {
       // the normal of two concentric spheres is +z (contact_of_closest)
-      const V nrm = select(dist > 1e-14 * (ri + rj), D / dist, V{R(0), R(0), R(1)});
+      const V nrm = select(dist > 1e-14 * rs, D / dist, V{R(0), R(0), R(1)});
       const V point = xi + (ri - 0.5 * overlap) * nrm;
       const V ai = point - xi, aj = point - xj;
       const V wi = gather_lanes<W>(p.w, I), wj = gather_lanes<W>(p.w, J);
       const V vrel = (gather_lanes<W>(p.v, I) + cross(wi, ai)) - (gather_lanes<W>(p.v, J) + cross(wj, aj));
-      const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), rsum = ri + rj, msum = mi + mj;
-      const R inv = 1.0 / (rsum * msum);
-      const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rsum * inv;
+      // R* = ri rj / (ri + rj) and m* = mi mj / (mi + mj) with one division
+      const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), msum = mi + mj;
+      const R inv = 1.0 / (rs * msum);
+      const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
       const auto param = [&](int l) -> const ContactParams& {
         return tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
       };
