@@ -179,7 +179,7 @@ void balanced_region(Index n, Balance* bal, const Body& body) {
       body(b, b + chunk + (k < extra ? 1 : 0));
     }
   }
-  if (timed) bal->refit();
+  if (timed && bal) bal->refit();   // (bal tested again: GCC cannot tell timed implies it)
 }
 #endif
 }  // namespace detail

@@ -75,15 +75,21 @@ CULM_INLINE Vec3 any_perpendicular(Vec3 a) {
   return unit(cross(a, t));
 }
 
-/// Unit quaternion (w, x, y, z) rotating body to world.
-struct Quat {
-  double w = 1, x = 0, y = 0, z = 0;
+/// Unit quaternion (w, x, y, z) rotating body to world, over a real type R as Vec3T.
+template <class R>
+struct QuatT {
+  R w = R(1), x = R(0), y = R(0), z = R(0);
 };
-CULM_INLINE Quat operator*(Quat a, Quat b) {
+using Quat = QuatT<double>;
+template <class R> CULM_INLINE QuatT<R> operator*(QuatT<R> a, QuatT<R> b) {
   return {a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z,
           a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
           a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
           a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
+}
+/// c ? a : b, lane by lane for packs.
+template <class M, class R> CULM_INLINE QuatT<R> select(M c, QuatT<R> a, QuatT<R> b) {
+  return {select(c, a.w, b.w), select(c, a.x, b.x), select(c, a.y, b.y), select(c, a.z, b.z)};
 }
 CULM_INLINE Quat normalized(Quat q) {
   const double r = 1.0 / sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
@@ -91,24 +97,29 @@ CULM_INLINE Quat normalized(Quat q) {
 }
 /// q / |q| for a q that a small rotation step moved off the unit sphere: for |q|^2 = 1 + e
 /// with |e| < 1e-5, 1/sqrt(1 + e) = 1 - e/2 + 3 e^2/8 to within 5 |e|^3 / 16 < 3.2e-16
-/// (round-off), without the root and the division; otherwise exactly.
-CULM_INLINE Quat normalized_near_unit(Quat q) {
-  const double e = q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z - 1.0;
-  const double r = fabs(e) < 1e-5 ? 1.0 + e * (-0.5 + 0.375 * e) : 1.0 / sqrt(1.0 + e);
+/// (round-off), without the root and the division; otherwise exactly (the root only where
+/// some lane needs it).
+template <class R> CULM_INLINE QuatT<R> normalized_near_unit(QuatT<R> q) {
+  const R e = q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z - 1.0;
+  const auto near = fabs(e) < R(1e-5);
+  R r = R(1.0) + e * (-0.5 + 0.375 * e);
+  if (any(!near)) r = select(near, r, R(1.0) / sqrt(R(1.0) + e));
   return {q.w * r, q.x * r, q.y * r, q.z * r};
 }
 /// world = R(q) body
-CULM_INLINE Vec3 rotate(Quat q, Vec3 v) {
-  const Vec3 u{q.x, q.y, q.z};
-  const Vec3 t = 2.0 * cross(u, v);
+template <class R> CULM_INLINE Vec3T<R> rotate(QuatT<R> q, Vec3T<R> v) {
+  const Vec3T<R> u{q.x, q.y, q.z};
+  const Vec3T<R> t = 2.0 * cross(u, v);
   return v + q.w * t + cross(u, t);
 }
 /// R(q) e_z, the body z axis in the world frame: the third column of the rotation matrix.
-CULM_INLINE Vec3 axis_z(Quat q) {
+template <class R> CULM_INLINE Vec3T<R> axis_z(QuatT<R> q) {
   return {2.0 * (q.x * q.z + q.w * q.y), 2.0 * (q.y * q.z - q.w * q.x), 1.0 - 2.0 * (q.x * q.x + q.y * q.y)};
 }
 /// body = R(q)^T world
-CULM_INLINE Vec3 rotate_inv(Quat q, Vec3 v) { return rotate(Quat{q.w, -q.x, -q.y, -q.z}, v); }
+template <class R> CULM_INLINE Vec3T<R> rotate_inv(QuatT<R> q, Vec3T<R> v) {
+  return rotate(QuatT<R>{q.w, -q.x, -q.y, -q.z}, v);
+}
 /// Quaternion of a rotation by |axis_angle| about axis_angle.
 CULM_INLINE Quat from_rotation_vector(Vec3 r) {
   const double a = norm(r);

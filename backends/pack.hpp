@@ -117,6 +117,8 @@ struct Pack {
   CULM_INLINE friend PackMask<W> operator>(Pack a, Pack b) { return {a.v > b.v}; }
   CULM_INLINE friend PackMask<W> operator<=(Pack a, Pack b) { return {a.v <= b.v}; }
   CULM_INLINE friend PackMask<W> operator>=(Pack a, Pack b) { return {a.v >= b.v}; }
+  CULM_INLINE friend PackMask<W> operator==(Pack a, Pack b) { return {a.v == b.v}; }
+  CULM_INLINE friend PackMask<W> operator!=(Pack a, Pack b) { return {a.v != b.v}; }
   // a loop the compiler turns into one vector root (math errno is off in this project)
   CULM_INLINE friend Pack sqrt(Pack a) {
     Pack r;

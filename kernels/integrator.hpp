@@ -7,39 +7,50 @@
 
 namespace culm::kernels {
 using math::Vec3;
+using math::Vec3T;
 using math::Quat;
+using math::QuatT;
 
 /// omega = R I_body^-1 R^T L, with inv_inertia the body principal inverse moments. For an
 /// isotropic body (a sphere) this is L / I; for one symmetric about its z axis a (a capsule:
 /// inv_inertia.x == .y) L / I_t + (1/I_a - 1/I_t) (a . L) a, without the two rotations.
-CULM_INLINE Vec3 omega_from_angmom(Quat q, Vec3 L, Vec3 inv_inertia) {
+/// Over R = Pack<W> each lane takes its own body's form; a form is computed only where some
+/// lane needs it.
+template <class R>
+CULM_INLINE Vec3T<R> omega_from_angmom(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_inertia) {
   using namespace math;
-  if (inv_inertia.x == inv_inertia.z && inv_inertia.x == inv_inertia.y) return inv_inertia.x * L;
-  if (inv_inertia.x == inv_inertia.y) {
-    const Vec3 a = axis_z(q);
-    return inv_inertia.x * L + ((inv_inertia.z - inv_inertia.x) * dot(a, L)) * a;
+  const auto sym = inv_inertia.x == inv_inertia.y;
+  const auto iso = sym & (inv_inertia.x == inv_inertia.z);
+  Vec3T<R> w = inv_inertia.x * L;
+  if (!any(!iso)) return w;
+  const Vec3T<R> a = axis_z(q);
+  Vec3T<R> ws = inv_inertia.x * L + ((inv_inertia.z - inv_inertia.x) * dot(a, L)) * a;
+  if (any(!sym)) {
+    const Vec3T<R> b = rotate_inv(q, L);
+    ws = select(sym, ws, rotate(q, Vec3T<R>{b.x * inv_inertia.x, b.y * inv_inertia.y, b.z * inv_inertia.z}));
   }
-  const Vec3 b = rotate_inv(q, L);
-  return rotate(q, Vec3{b.x * inv_inertia.x, b.y * inv_inertia.y, b.z * inv_inertia.z});
+  return select(iso, w, ws);
 }
 
 /// q + h * (0, w) (x) q, normalised (q unit: the step moves it off the sphere by
 /// O(h^2 |w|^2), which normalized_near_unit corrects without a root).
-CULM_INLINE Quat advance_quat(Quat q, Vec3 w, double h) {
-  const Quat wq = Quat{0, w.x, w.y, w.z} * q;
-  return math::normalized_near_unit(Quat{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
+template <class R>
+CULM_INLINE QuatT<R> advance_quat(QuatT<R> q, Vec3T<R> w, math::Scalar<R> h) {
+  const QuatT<R> wq = QuatT<R>{R(0.0), w.x, w.y, w.z} * q;
+  return math::normalized_near_unit(QuatT<R>{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
 }
 
 /// One Richardson step of dq/dt = 1/2 w (x) q over dt with w recomputed from L at the half step.
-CULM_INLINE Quat richardson(Quat q, Vec3 L, Vec3 inv_inertia, double dt) {
+template <class R>
+CULM_INLINE QuatT<R> richardson(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_inertia, double dt) {
   const double dtq = 0.5 * dt;
-  const Vec3 w0 = omega_from_angmom(q, L, inv_inertia);
-  const Quat qfull = advance_quat(q, w0, dtq);
-  Quat qh = advance_quat(q, w0, 0.5 * dtq);
-  const Vec3 wh = omega_from_angmom(qh, L, inv_inertia);
+  const Vec3T<R> w0 = omega_from_angmom(q, L, inv_inertia);
+  const QuatT<R> qfull = advance_quat(q, w0, dtq);
+  QuatT<R> qh = advance_quat(q, w0, 0.5 * dtq);
+  const Vec3T<R> wh = omega_from_angmom(qh, L, inv_inertia);
   qh = advance_quat(qh, wh, 0.5 * dtq);
   return math::normalized_near_unit(
-      Quat{2 * qh.w - qfull.w, 2 * qh.x - qfull.x, 2 * qh.y - qfull.y, 2 * qh.z - qfull.z});
+      QuatT<R>{2.0 * qh.w - qfull.w, 2.0 * qh.x - qfull.x, 2.0 * qh.y - qfull.y, 2.0 * qh.z - qfull.z});
 }
 
 /// Solid capsule mass and principal inertia (body z = axis), SPEC 5.3.

@@ -29,53 +29,157 @@ CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
   return !(norm2(d - along * G.dir) > lim * lim);
 }
 
-/// Step 1 for particle k: first half kick with its load F, T and drift (Verlet), or drift
-/// (Euler). Returns the squared displacement of its axis end points since tip_ref (at the
-/// last neighbour build: the first ends of all particles, then the second ends, so that a
-/// sphere, whose ends coincide, reads only the first half): every point of the axis moved
-/// at most that much.
-CULM_INLINE double start_particle(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme, Index k,
-                                  Vec3 F, Vec3 T) {
-  using namespace math;
-  if (p.frozen(k)) {
-    p.x(k) += dt * p.v(k);
-    p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
-  } else if (scheme == Scheme::Verlet) {
-    const double h = 0.5 * dt / p.mass(k);
-    p.v(k) += h * F;
-    p.L(k) += (0.5 * dt) * T;
-    p.x(k) += dt * p.v(k);
-    const Vec3 ii = p.inv_inertia(k);
-    if (ii.x == ii.z) {
-      // isotropic body (a sphere): omega does not depend on the orientation, no Richardson
-      p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
-      p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
-    } else {
-      p.q(k) = richardson(p.q(k), p.L(k), ii, dt);
-      p.w(k) = omega_from_angmom(p.q(k), p.L(k), ii);
-    }
-  } else {
-    p.x(k) += dt * p.v(k);
-    p.q(k) = advance_quat(p.q(k), p.w(k), 0.5 * dt);
+/// The state of W consecutive particles k0.. in lanes (W = 1: one particle, R = double):
+/// what steps 1 and 7 read and write. Each lane computes what its particle alone would,
+/// bit for bit (the branches of the one-particle code are selections here, each side
+/// computed only where some lane takes it; tests/test_integrator.cpp compares widths).
+template <int W>
+struct BodyLanes {
+  using R = math::Real<W>;
+  using Mask = decltype(R() < R());
+  math::Vec3T<R> x, v, L, w, ii, axis;
+  math::QuatT<R> q;
+  R mass, hl;
+  Mask moving;   ///< not frozen
+};
+
+template <int W>
+CULM_INLINE math::Vec3T<math::Real<W>> load_lanes(Span<Vec3> v, Index k0) {
+  return {math::from_lanes<W>([&](int l) { return v(k0 + l).x; }),
+          math::from_lanes<W>([&](int l) { return v(k0 + l).y; }),
+          math::from_lanes<W>([&](int l) { return v(k0 + l).z; })};
+}
+template <int W>
+CULM_INLINE void store_lanes(Span<Vec3> v, Index k0, const math::Vec3T<math::Real<W>>& a) {
+  for (int l = 0; l < W; ++l) {
+    Vec3& o = v(k0 + l);
+    o.x = math::lane(a.x, l); o.y = math::lane(a.y, l); o.z = math::lane(a.z, l);
   }
-  const double hl = p.hl(k);
-  // a sphere: its axis enters no kernel (every use is scaled by hl), one point moves
-  if (hl == 0) return norm2(p.x(k) - tip_ref(k));
-  const Vec3 ax = particle_axis(p.q(k));
-  p.axis(k) = ax;
-  const Vec3 a = hl * ax;
-  return max(norm2(p.x(k) - a - tip_ref(k)), norm2(p.x(k) + a - tip_ref(p.n + k)));
 }
 
-/// Step 1 over all particles with the loads of the last step (p.f, p.t). Returns the
-/// largest squared displacement since the last neighbour build (start_particle).
+template <int W>
+CULM_INLINE BodyLanes<W> load_body(const ParticleView& p, Index k0) {
+  using namespace math;
+  using R = Real<W>;
+  BodyLanes<W> s;
+  s.x = load_lanes<W>(p.x, k0);
+  s.v = load_lanes<W>(p.v, k0);
+  s.L = load_lanes<W>(p.L, k0);
+  s.w = load_lanes<W>(p.w, k0);
+  s.ii = load_lanes<W>(p.inv_inertia, k0);
+  s.q = {from_lanes<W>([&](int l) { return p.q(k0 + l).w; }), from_lanes<W>([&](int l) { return p.q(k0 + l).x; }),
+         from_lanes<W>([&](int l) { return p.q(k0 + l).y; }), from_lanes<W>([&](int l) { return p.q(k0 + l).z; })};
+  s.mass = from_lanes<W>([&](int l) { return p.mass(k0 + l); });
+  s.hl = from_lanes<W>([&](int l) { return p.hl(k0 + l); });
+  s.moving = from_lanes<W>([&](int l) { return p.frozen(k0 + l) ? 0.0 : 1.0; }) != R(0.0);
+  return s;
+}
+
+/// Stores the velocities (after a kick) and, with all, the position, orientation and the
+/// capsules' axes (after a start).
+template <int W>
+CULM_INLINE void store_body(const ParticleView& p, Index k0, const BodyLanes<W>& s, bool all) {
+  using namespace math;
+  store_lanes<W>(p.v, k0, s.v);
+  store_lanes<W>(p.L, k0, s.L);
+  store_lanes<W>(p.w, k0, s.w);
+  if (!all) return;
+  store_lanes<W>(p.x, k0, s.x);
+  for (int l = 0; l < W; ++l) {
+    Quat& o = p.q(k0 + l);
+    o.w = lane(s.q.w, l); o.x = lane(s.q.x, l); o.y = lane(s.q.y, l); o.z = lane(s.q.z, l);
+    if (lane(s.hl, l) != 0) p.axis(k0 + l) = Vec3{lane(s.axis.x, l), lane(s.axis.y, l), lane(s.axis.z, l)};
+  }
+}
+
+/// Step 1 for particles s (W lanes): first half kick with their loads F, T and drift
+/// (Verlet), or drift (Euler); a frozen particle drifts with its given v, w. Returns the
+/// squared displacement of each one's axis end points since tip_ref (at the last neighbour
+/// build: the first ends of all n particles, then the second ends, so that a sphere, whose
+/// ends coincide, reads only the first half): every point of the axis moved at most that
+/// much. Sets s.axis where hl != 0 (a sphere's axis enters no kernel: every use is scaled
+/// by hl).
+template <int W>
+CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index n, Index k0, double dt,
+                                     Scheme scheme, const math::Vec3T<math::Real<W>>& F,
+                                     const math::Vec3T<math::Real<W>>& T) {
+  using namespace math;
+  using R = Real<W>;
+  using V = Vec3T<R>;
+  const auto none = R(0.0) != R(0.0);
+  const auto kick = scheme == Scheme::Verlet ? s.moving : none;
+  if (any(kick)) {
+    const R h = 0.5 * dt / s.mass;
+    s.v = select(kick, s.v + h * F, s.v);
+    s.L = select(kick, s.L + (0.5 * dt) * T, s.L);
+  }
+  s.x += dt * s.v;
+  // an isotropic body (a sphere): omega does not depend on the orientation, no Richardson
+  const auto iso = s.ii.x == s.ii.z;
+  const auto kiso = kick & iso, rich = kick & !iso;
+  if (any(kiso)) s.w = select(kiso, omega_from_angmom(s.q, s.L, s.ii), s.w);
+  QuatT<R> q = s.q;
+  if (any(!rich)) q = advance_quat(s.q, s.w, 0.5 * dt);
+  if (any(rich)) {
+    const QuatT<R> qr = richardson(s.q, s.L, s.ii, dt);
+    q = select(rich, qr, q);
+    s.w = select(rich, omega_from_angmom(qr, s.L, s.ii), s.w);
+  }
+  s.q = q;
+  const auto sphere = s.hl == R(0.0);
+  const V tip0 = load_lanes<W>(tip_ref, k0);
+  R d2 = norm2(s.x - tip0);
+  if (any(!sphere)) {
+    s.axis = axis_z(s.q);
+    const V a = s.hl * s.axis;
+    const R d0 = norm2(s.x - a - tip0), d1 = norm2(s.x + a - load_lanes<W>(tip_ref, n + k0));
+    d2 = select(sphere, d2, select(d0 > d1, d0, d1));
+  }
+  return d2;
+}
+
+/// Step 7 for particles s (W lanes): second half kick (Verlet) or kick (Euler) with their
+/// loads F, T, new angular velocities; a frozen particle keeps its given ones. Returns the
+/// lanes whose velocities are finite and whose speed is at most sqrt(vmax2). The position
+/// is not read: it can only turn non-finite by a drift with a velocity this check has
+/// already stopped (the deck's positions are checked finite).
+template <int W>
+CULM_INLINE auto kick_lanes(BodyLanes<W>& s, double dt, Scheme scheme, double vmax2,
+                            const math::Vec3T<math::Real<W>>& F, const math::Vec3T<math::Real<W>>& T) {
+  using namespace math;
+  using R = Real<W>;
+  if (any(s.moving)) {
+    const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
+    s.v = select(s.moving, s.v + (h / s.mass) * F, s.v);
+    s.L = select(s.moving, s.L + h * T, s.L);
+    s.w = select(s.moving, omega_from_angmom(s.q, s.L, s.ii), s.w);
+  }
+  const R v2 = norm2(s.v);
+  const R sum = v2 + norm2(s.w);
+  const typename BodyLanes<W>::Mask ok = (v2 <= R(vmax2)) & (sum == sum) & (sum <= R(1e300));
+  return ok;
+}
+
+/// Step 1 over all particles with the loads of the last step (p.f, p.t), W at a time (the
+/// last n % W one by one). Returns the largest squared displacement since the last
+/// neighbour build (start_lanes).
+template <int W>
+CULM_INLINE void start_batch(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme, Index k0,
+                             double& m) {
+  BodyLanes<W> s = load_body<W>(p, k0);
+  const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, load_lanes<W>(p.f, k0), load_lanes<W>(p.t, k0));
+  store_body<W>(p, k0, s, true);
+  for (int l = 0; l < W; ++l) m = math::lane(d2, l) > m ? math::lane(d2, l) : m;
+}
+template <int W = math::kLanes>
 inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme,
                               backend::Balance* bal = nullptr) {
   double maxd2 = 0;
-  backend::parallel_reduce("culm::integrate_first", p.n, CULM_LAMBDA(Index k, double& m) {
-    const double d2 = start_particle(p, tip_ref, dt, scheme, k, p.f(k), p.t(k));
-    if (d2 > m) m = d2;
-  }, backend::Max<double>(maxd2), 1, bal);
+  const Index whole = p.n / W;
+  backend::parallel_reduce("culm::integrate_first", whole + p.n % W, CULM_LAMBDA(Index e, double& m) {
+    if (e < whole) start_batch<W>(p, tip_ref, dt, scheme, e * W, m);
+    else start_batch<1>(p, tip_ref, dt, scheme, whole * W + (e - whole), m);
+  }, backend::Max<double>(maxd2), W, bal);
   return maxd2;
 }
 
@@ -427,24 +531,6 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
   }
 }
 
-/// Step 7: second half kick (Verlet) or kick (Euler) of particle k with its load F, T, new
-/// angular velocity. Returns false when its velocities are not finite or its speed exceeds
-/// sqrt(vmax2). The position is not read: it can only turn non-finite by a drift with a
-/// velocity this check has already stopped (the deck's positions are checked finite).
-CULM_INLINE bool kick_particle(const ParticleView& p, double dt, Scheme scheme, double vmax2, Index k, Vec3 F,
-                               Vec3 T) {
-  using namespace math;
-  if (!p.frozen(k)) {
-    const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
-    p.v(k) += (h / p.mass(k)) * F;
-    p.L(k) += h * T;
-    p.w(k) = omega_from_angmom(p.q(k), p.L(k), p.inv_inertia(k));
-  }
-  const double v2 = norm2(p.v(k));
-  const double s = v2 + norm2(p.w(k));
-  return v2 <= vmax2 && s == s && s <= 1e300;
-}
-
 /// What finish_step does after the gather.
 enum class Finish {
   Store,      ///< store the loads (p.f, p.t) only: the loads at t = 0
@@ -454,46 +540,92 @@ enum class Finish {
               ///< particles instead of two; p.f, p.t are not written
 };
 
+/// finish_step's work for W consecutive particles k0.. of block blk: each one's gather
+/// (pairs, bonds) and geometry contacts, in its own order, then the kicks and starts in
+/// lanes. worst: 1 + the largest index whose state is not finite or too fast; m: the
+/// largest squared displacement of the fused start.
+template <class Law, int W>
+CULM_INLINE void finish_batch(const ParticleView& p, const PairView& c, const BondView& b,
+                              const IncidenceView& inc, const GeomView& gv, const TableView& tab, Vec3 gravity,
+                              double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref, Index k0,
+                              Index blk, Index& worst, double& m) {
+  using namespace math;
+  Vec3 Fs[W], Ts[W];
+  for (int l = 0; l < W; ++l) {
+    const Index k = k0 + l;
+    gather_particle(p, c, b, inc, gravity, k, Fs[l], Ts[l]);
+    if (gv.off(k + 1) > gv.off(k)) {
+      Vec3 Fg, Tg;
+      geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
+      Fs[l] += Fg;
+      Ts[l] += Tg;
+    }
+    if (mode != Finish::KickStart) { p.f(k) = Fs[l]; p.t(k) = Ts[l]; }
+  }
+  if (mode == Finish::Store) return;
+  const auto lanes = [&](auto f) { return from_lanes<W>(f); };
+  const Vec3T<Real<W>> F{lanes([&](int l) { return Fs[l].x; }), lanes([&](int l) { return Fs[l].y; }),
+                         lanes([&](int l) { return Fs[l].z; })};
+  const Vec3T<Real<W>> T{lanes([&](int l) { return Ts[l].x; }), lanes([&](int l) { return Ts[l].y; }),
+                         lanes([&](int l) { return Ts[l].z; })};
+  BodyLanes<W> s = load_body<W>(p, k0);
+  const auto ok = kick_lanes<W>(s, dt, scheme, vmax2, F, T);
+  for (int l = 0; l < W; ++l)
+    if (!lane(ok, l)) worst = k0 + l + 1;
+  if (mode == Finish::KickStart) {
+    const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, F, T);
+    for (int l = 0; l < W; ++l) m = lane(d2, l) > m ? lane(d2, l) : m;
+  }
+  store_body<W>(p, k0, s, mode == Finish::KickStart);
+}
+
+/// One block of kSensorBlock particles of finish_step, W at a time (a short last block's
+/// remainder one by one).
+template <class Law, int W>
+CULM_INLINE void finish_block(const ParticleView& p, const PairView& c, const BondView& b,
+                              const IncidenceView& inc, const GeomView& gv, const TableView& tab, Vec3 gravity,
+                              double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref,
+                              Span<Index> bad, Index blk, double& m) {
+  for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
+  const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
+  Index worst = 0;
+  Index k = blk * kSensorBlock;
+  for (; k + W <= iend; k += W)
+    finish_batch<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+  for (; k < iend; ++k)
+    finish_batch<Law, 1>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+  if (worst > 0) {
+    bad(blk) = worst;
+    m = std::numeric_limits<double>::infinity();
+  }
+}
+
 /// Steps 5b to 7 in one pass over the particles, a block of kSensorBlock at a time: the
 /// gather (pairs, bonds), then the geometry contacts added last (the gather's fixed order,
 /// so results do not depend on the thread count), then the second half kick and, with
-/// KickStart, the next step's start. The gather reads no other particle's state, so a
-/// particle can move on while others are still gathered. The geometry sensor rows are per
-/// block, summed in order by the caller. Returns the largest squared displacement of the
-/// fused start (0 without), or infinity when a particle's state is not finite or its speed
-/// exceeds vmax: then bad(blk) holds 1 + the largest such index of each block that had one.
-template <class Law>
+/// KickStart, the next step's start, W particles at a time in lanes. The gather reads no
+/// other particle's state, so a particle can move on while others are still gathered. The
+/// geometry sensor rows are per block, summed in order by the caller. Returns the largest
+/// squared displacement of the fused start (0 without), or infinity when a particle's
+/// state is not finite or its speed exceeds vmax: then bad(blk) holds 1 + the largest such
+/// index of each block that had one.
+template <class Law, int W = math::kLanes>
 double finish_step(const ParticleView& p, const PairView& c, const BondView& b, const IncidenceView& inc,
                    const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme, double vmax,
                    Finish mode, Span<Vec3> tip_ref, Span<Index> bad, backend::Balance* bal = nullptr) {
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
   const double vmax2 = vmax * vmax;
   double maxd2 = 0;
+#if CULM_HAVE_AVX2_DISPATCH
+  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+    backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
+      finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+    }, backend::Max<double>(maxd2), kSensorBlock, bal);
+    return maxd2;
+  }
+#endif
   backend::parallel_reduce("culm::finish_step", nb, CULM_LAMBDA(Index blk, double& m) {
-    for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
-    const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
-    Index worst = 0;
-    for (Index k = blk * kSensorBlock; k < iend; ++k) {
-      Vec3 F, T;
-      gather_particle(p, c, b, inc, gravity, k, F, T);
-      if (gv.off(k + 1) > gv.off(k)) {
-        Vec3 Fg, Tg;
-        geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
-        F += Fg;
-        T += Tg;
-      }
-      if (mode != Finish::KickStart) { p.f(k) = F; p.t(k) = T; }
-      if (mode == Finish::Store) continue;
-      if (!kick_particle(p, dt, scheme, vmax2, k, F, T)) worst = k + 1;
-      if (mode == Finish::KickStart) {
-        const double d2 = start_particle(p, tip_ref, dt, scheme, k, F, T);
-        if (d2 > m) m = d2;
-      }
-    }
-    if (worst > 0) {
-      bad(blk) = worst;
-      m = std::numeric_limits<double>::infinity();
-    }
+    finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
   }, backend::Max<double>(maxd2), kSensorBlock, bal);
   return maxd2;
 }

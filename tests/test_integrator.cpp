@@ -8,7 +8,14 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include <algorithm>
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "core/particles.hpp"
 #include "kernels/integrator.hpp"
+#include "kernels/step.hpp"
 #include "test_helpers.hpp"
 
 using namespace culm;
@@ -124,5 +131,181 @@ TEST_CASE("near-unit quaternion normalisation: 1 - e/2 + 3e^2/8 agrees with 1/sq
     INFO("e = " << e);
     CHECK(d < 4e-16 * 4);
     CHECK(std::fabs(a.w * a.w + a.x * a.x + a.y * a.y + a.z * a.z - 1.0) < 1e-15);
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Steps 1 and 7 in SIMD lanes
+
+namespace {
+namespace K = culm::kernels;
+using culm::backend::Index;
+
+/// The state a start or kick leaves, copied from the store (f, t: the loads a finish
+/// without a fused start stores, and the next integrate_first reads).
+struct BodySnapshot {
+  std::vector<Vec3> x, v, L, w, axis, f, t;
+  std::vector<Quat> q;
+};
+BodySnapshot body_snapshot(ParticleStore& P) {
+  P.to_host();
+  BodySnapshot s;
+  for (Index k = 0; k < P.size(); ++k) {
+    s.x.push_back(P.x[k]); s.v.push_back(P.v[k]); s.L.push_back(P.L[k]); s.w.push_back(P.w[k]);
+    s.axis.push_back(P.axis[k]); s.q.push_back(P.q[k]); s.f.push_back(P.f[k]); s.t.push_back(P.t[k]);
+  }
+  return s;
+}
+void body_restore(ParticleStore& P, const BodySnapshot& s) {
+  for (Index k = 0; k < P.size(); ++k) {
+    P.x[k] = s.x[k]; P.v[k] = s.v[k]; P.L[k] = s.L[k]; P.w[k] = s.w[k]; P.axis[k] = s.axis[k]; P.q[k] = s.q[k];
+    P.f[k] = s.f[k]; P.t[k] = s.t[k];
+  }
+  P.to_device();
+}
+template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
+}
+bool same_state(const BodySnapshot& a, const BodySnapshot& b) {
+  return same_bits(a.x, b.x) && same_bits(a.v, b.v) && same_bits(a.L, b.L) && same_bits(a.w, b.w) &&
+         same_bits(a.axis, b.axis) && same_bits(a.q, b.q) && same_bits(a.f, b.f) && same_bits(a.t, b.t);
+}
+
+/// What one width of the kernels leaves: the state after integrate_first, after a
+/// finish_step with a fused start and after one without; their returns and bad blocks.
+struct WidthResult {
+  BodySnapshot start, kick_start, kick;
+  double d2_start = 0, d2_kick_start = 0, d2_kick = 0;
+  std::vector<Index> bad;
+};
+
+/// A finish_step without geometry: each particle's load is mass * g + fext plus one pair
+/// row of its own (pair k of particle k: F, Ti), so that torques are kicked too.
+struct FinishFixture {
+  Index n = 0;
+  std::vector<Vec3> pF, pTi, pTj, shear, tips;
+  std::vector<unsigned char> touching;
+  std::vector<Index> pair_off, zeros, bad;
+  std::vector<Index> none_index;
+  K::PairView pairs() {
+    K::PairView c;
+    c.n = n;
+    c.F = {pF.data(), n}; c.Ti = {pTi.data(), n}; c.Tj = {pTj.data(), n};
+    c.shear = {shear.data(), n}; c.touching = {touching.data(), n};
+    return c;
+  }
+  K::IncidenceView incidence() {
+    K::IncidenceView inc;
+    inc.pair_off = {pair_off.data(), n + 1};
+    inc.rev_off = {zeros.data(), n + 1};
+    inc.bond_off = {zeros.data(), n + 1};
+    return inc;
+  }
+  K::GeomView geometry() {
+    K::GeomView g;
+    g.off = {zeros.data(), n + 1};
+    return g;
+  }
+};
+
+template <int W>
+WidthResult run_width(ParticleStore& P, const BodySnapshot& s0, FinishFixture& fx, double dt, K::Scheme scheme,
+                      double vmax) {
+  WidthResult r;
+  const Vec3 g{0, 0, -9.81};
+  const culm::backend::Span<Vec3> tips{fx.tips.data(), 2 * fx.n};
+  body_restore(P, s0);
+  r.d2_start = K::integrate_first<W>(P.view(), tips, dt, scheme);
+  r.start = body_snapshot(P);
+  const auto finish = [&](K::Finish mode) {
+    std::fill(fx.bad.begin(), fx.bad.end(), 0);
+    return K::finish_step<K::HertzMindlinLaw, W>(P.view(), fx.pairs(), K::BondView{}, fx.incidence(), fx.geometry(),
+                                                  K::TableView{}, g, dt, scheme, vmax, mode, tips,
+                                                  {fx.bad.data(), static_cast<Index>(fx.bad.size())});
+  };
+  body_restore(P, s0);
+  r.d2_kick_start = finish(K::Finish::KickStart);
+  r.kick_start = body_snapshot(P);
+  r.bad = fx.bad;
+  body_restore(P, s0);
+  r.d2_kick = finish(K::Finish::Kick);
+  r.kick = body_snapshot(P);
+  return r;
+}
+}  // namespace
+
+// 75 particles (a full sensor block of 64 and a short one of 11, so that every width has
+// part-filled batches): spheres, capsules, frozen ones, bodies of three different moments,
+// spins fast enough for normalized_near_unit's root, one particle over the speed limit.
+TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle results bit for bit", "[integrator]") {
+  for (const K::Scheme scheme : {K::Scheme::Verlet, K::Scheme::Euler}) {
+    SECTION(scheme == K::Scheme::Verlet ? "velocity Verlet" : "Euler") {
+      const Index n = 75;
+      const double dt = 1e-5, vmax = 50.0;
+      std::mt19937 rng(11);
+      std::uniform_real_distribution<double> u(-1, 1);
+      const auto rv = [&](double s) { return Vec3{s * u(rng), s * u(rng), s * u(rng)}; };
+      ParticleStore P;
+      for (Index k = 0; k < n; ++k) {
+        ParticleSpec s;
+        s.position = rv(0.1);
+        s.orientation = normalized(Quat{u(rng), u(rng), u(rng), u(rng)});
+        s.velocity = rv(2.0);
+        s.angular_velocity = rv(k % 5 == 4 ? 2000.0 : 50.0);   // 2000 rad/s: |q|^2 - 1 > 1e-5 in a step
+        s.radius = 1e-3;
+        s.length = k % 5 == 0 ? 0.0 : 6e-3;   // spheres and capsules
+        s.density = 500.0;
+        s.frozen = k % 5 == 2;
+        s.external_force = rv(1e-3);
+        P.add(s);
+        if (k % 5 == 3) P.inv_inertia[k] = Vec3{1.1, 1.7, 2.3} * (1.0 / P.mass[k] / 1e-6);   // three moments
+      }
+      P.v[n - 2] = Vec3{60.0, 0, 0};   // over vmax: the kick flags it
+      FinishFixture fx;
+      fx.n = n;
+      for (Index k = 0; k < n; ++k) {
+        P.f[k] = rv(1e-3); P.t[k] = rv(1e-7);
+        fx.pF.push_back(rv(1e-3)); fx.pTi.push_back(rv(1e-7)); fx.pTj.push_back(Vec3{});
+        fx.shear.push_back(Vec3{}); fx.touching.push_back(1);
+        fx.pair_off.push_back(k);
+      }
+      fx.pair_off.push_back(n);
+      fx.zeros.assign(n + 1, 0);
+      fx.bad.assign((n + K::kSensorBlock - 1) / K::kSensorBlock, 0);
+      for (Index k = 0; k < 2 * n; ++k) fx.tips.push_back(P.x[k % n] + rv(1e-4));
+      P.to_device();
+      const BodySnapshot s0 = body_snapshot(P);
+      const WidthResult one = run_width<1>(P, s0, fx, dt, scheme, vmax);
+      // the runs did something: every particle that is not frozen moved and turned
+      CHECK(one.d2_start > 0);
+      CHECK(std::isinf(one.d2_kick_start));
+      CHECK(one.bad == std::vector<Index>{0, n - 1});   // block 1 flags particle n - 2 (1 + index)
+      for (Index k = 0; k < n; ++k) {
+        INFO("particle " << k);
+        CHECK(one.kick_start.x[k].x != s0.x[k].x);   // frozen ones drift with their given v
+        CHECK(one.kick_start.q[k].x != s0.q[k].x);
+        CHECK(one.kick.f[k].x != s0.f[k].x);   // a finish without a start stores the loads
+        if (k % 5 != 2) CHECK(one.kick.L[k].x != s0.L[k].x);
+        else CHECK(same_bits(std::vector<Vec3>{one.kick.v[k]}, std::vector<Vec3>{s0.v[k]}));
+      }
+      const auto compare = [&](const WidthResult& r) {
+        CHECK(same_state(r.start, one.start));
+        CHECK(same_state(r.kick_start, one.kick_start));
+        CHECK(same_state(r.kick, one.kick));
+        CHECK(r.d2_start == one.d2_start);
+        CHECK(r.d2_kick_start == one.d2_kick_start);
+        CHECK(r.d2_kick == one.d2_kick);
+        CHECK(r.bad == one.bad);
+      };
+#if CULM_HAVE_PACK
+      compare(run_width<2>(P, s0, fx, dt, scheme, vmax));
+      compare(run_width<4>(P, s0, fx, dt, scheme, vmax));
+      compare(run_width<8>(P, s0, fx, dt, scheme, vmax));
+#endif
+      // the build's own width (kLanes, or 4 in AVX2 where the CPU has it)
+      compare(run_width<culm::math::kLanes>(P, s0, fx, dt, scheme, vmax));
+      std::printf("[particle lanes] %s: 75 particles at widths 1, 2, 4, 8: bitwise equal\n",
+                  scheme == K::Scheme::Verlet ? "Verlet" : "Euler");
+    }
   }
 }
