@@ -131,6 +131,10 @@ struct Pack {
   }
   /// c ? a : b lane by lane.
   CULM_INLINE friend Pack select(PackMask<W> c, Pack a, Pack b) { return Pack(c.m ? a.v : b.v); }
+  /// math::min, max, clamp lane by lane (the same comparisons: a NaN comes out as there).
+  CULM_INLINE friend Pack min(Pack a, Pack b) { return select(a < b, a, b); }
+  CULM_INLINE friend Pack max(Pack a, Pack b) { return select(a > b, a, b); }
+  CULM_INLINE friend Pack clamp(Pack v, Pack lo, Pack hi) { return select(v < lo, lo, select(v > hi, hi, v)); }
 };
 #endif
 

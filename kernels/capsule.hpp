@@ -8,39 +8,56 @@
 
 namespace culm::kernels {
 using math::Vec3;
+using math::Vec3T;
 
 /// Segment parameters s, t in [0, 1] of the closest points P1 + s d1 and P2 + t d2.
-struct SegmentParams { double s, t; };
+template <class R> struct SegmentParamsT { R s, t; };
+using SegmentParams = SegmentParamsT<double>;
 
 /// Relative threshold on sin^2 of the angle below which two axes count as parallel.
 constexpr double kParallelEps = 1e-6;
 
-CULM_INLINE SegmentParams closest_segment_params(Vec3 P1, Vec3 d1, Vec3 P2, Vec3 d2) {
+/// Over R = Pack<W> each lane takes its own pair's case (a point and a segment, skew or
+/// parallel axes, the clamps); a case is computed only where some lane takes it.
+template <class R>
+CULM_INLINE SegmentParamsT<R> closest_segment_params(math::Vec3T<R> P1, math::Vec3T<R> d1, math::Vec3T<R> P2,
+                                                     math::Vec3T<R> d2) {
   using namespace math;
-  const Vec3 r = P1 - P2;
-  const double a = dot(d1, d1), e = dot(d2, d2), f = dot(d2, r);
-  constexpr double tiny = 1e-300;
-  if (a <= tiny && e <= tiny) return {0.0, 0.0};
-  if (a <= tiny) return {0.0, clamp(f / e, 0.0, 1.0)};
-  const double c = dot(d1, r);
-  if (e <= tiny) return {clamp(-c / a, 0.0, 1.0), 0.0};
-  const double b = dot(d1, d2);
-  const double den = a * e - b * b;
-  double s, t;
-  if (den > kParallelEps * a * e) {
-    s = clamp((b * f - c * e) / den, 0.0, 1.0);
-    t = (b * s + f) / e;
-    if (t < 0.0) { t = 0.0; s = clamp(-c / a, 0.0, 1.0); }
-    else if (t > 1.0) { t = 1.0; s = clamp((b - c) / a, 0.0, 1.0); }
-  } else {
-    // Parallel axes: the midpoint of the overlap of the projections, or the nearest ends.
-    const double s0 = -c / a, s1 = (b - c) / a;
-    const double lo = max(0.0, min(s0, s1)), hi = min(1.0, max(s0, s1));
-    s = (lo <= hi) ? 0.5 * (lo + hi) : (hi < 0.0 ? 0.0 : 1.0);
-    t = clamp((b * s + f) / e, 0.0, 1.0);
-    s = clamp((b * t - c) / a, 0.0, 1.0);
+  const Vec3T<R> r = P1 - P2;
+  const R a = dot(d1, d1), e = dot(d2, d2), f = dot(d2, r);
+  const R tiny = 1e-300, zero = 0.0, one = 1.0;
+  // a segment, not a point (a NaN length counts as a segment)
+  const auto sa = !(a <= tiny), se = !(e <= tiny);
+  R s = zero, t = zero;
+  const auto point1 = se & !sa;   // a point and a segment
+  if (any(point1)) t = select(point1, clamp(f / e, zero, one), t);
+  const R c = dot(d1, r);
+  const auto point2 = sa & !se;
+  if (any(point2)) s = select(point2, clamp(-c / a, zero, one), s);
+  const auto both = sa & se;
+  if (!any(both)) return {s, t};
+  const R b = dot(d1, d2);
+  const R den = a * e - b * b;
+  const auto skew = den > kParallelEps * a * e;
+  R sb = zero, tb = zero;
+  if (any(both & skew)) {
+    sb = clamp((b * f - c * e) / den, zero, one);
+    tb = (b * sb + f) / e;
+    const auto below = tb < zero, above = tb > one;
+    sb = select(below, clamp(-c / a, zero, one), select(above, clamp((b - c) / a, zero, one), sb));
+    tb = select(below, zero, select(above, one, tb));
   }
-  return {s, t};
+  if (any(both & !skew)) {
+    // Parallel axes: the midpoint of the overlap of the projections, or the nearest ends.
+    const R s0 = -c / a, s1 = (b - c) / a;
+    const R lo = max(zero, min(s0, s1)), hi = min(one, max(s0, s1));
+    R sp = select(lo <= hi, 0.5 * (lo + hi), select(hi < zero, zero, one));
+    const R tp = clamp((b * sp + f) / e, zero, one);
+    sp = clamp((b * tp - c) / a, zero, one);
+    sb = select(skew, sb, sp);
+    tb = select(skew, tb, tp);
+  }
+  return {select(both, sb, s), select(both, tb, t)};
 }
 
 /// Contact of two round-ended bodies described by axis segments and radii.

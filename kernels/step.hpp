@@ -199,12 +199,15 @@ CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
   return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
 }
 
-/// W candidate pairs of spheres at once (compute_pair_contacts where no particle has a
-/// straight part): each lane computes what the scalar kernel below computes for two
-/// spheres, bit for bit. A batch with no touching pair does not load the velocities.
-template <class Law, int W>
-CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
-                                   Index batch) {
+/// W candidate pairs at once (W = 1: one pair, R = double): the closest points of the two
+/// axes (the centres of two spheres; of the axis segments where either has a straight part,
+/// looked at only where c.capsules), the Hertz-Mindlin law at the contact point, the loads
+/// and history stored. Each lane computes what its pair alone would, bit for bit (the
+/// cases of the geometry are selections; tests/test_hertz.cpp compares widths). A batch
+/// with no touching pair does not load the velocities. Capsules: c.capsules (a separate
+/// copy for beds of spheres, which keep no segment values in registers).
+template <class Law, int W, bool Capsules>
+CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index batch) {
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
@@ -218,7 +221,23 @@ CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, con
   const auto lanes = [&](auto f) { return from_lanes<W>(f); };
   const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
   const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
-  const V D = xj - xi;
+  // the closest axis points: the centres of two spheres, otherwise of the axis segments
+  V C1 = xi, C2 = xj, di, dj;
+  if constexpr (Capsules) {
+    const R hli = gather_lanes<W>(p.hl, I), hlj = gather_lanes<W>(p.hl, J);
+    const auto caps = (hli > R(0.0)) | (hlj > R(0.0));
+    if (any(caps)) {
+      const V ai = gather_lanes<W>(p.axis, I), aj = gather_lanes<W>(p.axis, J);
+      const V Pi = xi - hli * ai, Pj = xj - hlj * aj;   // capsule_segment
+      const V si = (2.0 * hli) * ai, sj = (2.0 * hlj) * aj;
+      const SegmentParamsT<R> sp = closest_segment_params(Pi, si, Pj, sj);
+      C1 = select(caps, Pi + sp.s * si, C1);
+      C2 = select(caps, Pj + sp.t * sj, C2);
+      di = select(caps, si, di);
+      dj = select(caps, sj, dj);
+    }
+  }
+  const V D = C2 - C1;
   const R rs = ri + rj;
   const R d2 = norm2(D);
   // a candidate that is apart is decided on the squared distance, without the root
@@ -230,9 +249,19 @@ CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, con
     const auto t = near & (overlap > R(0));
     for (int l = 0; l < W; ++l) if (lane(t, l) && batch * W + l < c.n) touch |= 1 << l;
     if (touch) {
-      // the normal of two concentric spheres is +z (contact_of_closest)
-      const V nrm = select(dist > 1e-14 * rs, D / dist, V{R(0), R(0), R(1)});
-      const V point = xi + (ri - 0.5 * overlap) * nrm;
+      V nrm = D / dist;
+      // axes that meet (or concentric spheres): contact_of_closest's normal, lane by lane
+      const auto meet = !(dist > 1e-14 * rs);
+      if (any(meet)) {
+        Vec3 nl[W];
+        for (int l = 0; l < W; ++l)
+          nl[l] = lane(meet, l) ? contact_of_closest(lane_of<W>(C1, l), lane_of<W>(C2, l), lane_of<W>(di, l),
+                                                     lane(ri, l), lane_of<W>(dj, l), lane(rj, l)).normal
+                                : lane_of<W>(nrm, l);
+        nrm = {lanes([&](int l) { return nl[l].x; }), lanes([&](int l) { return nl[l].y; }),
+               lanes([&](int l) { return nl[l].z; })};
+      }
+      const V point = C1 + (ri - 0.5 * overlap) * nrm;
       const V ai = point - xi, aj = point - xj;
       const V wi = gather_lanes<W>(p.w, I), wj = gather_lanes<W>(p.w, J);
       const V vrel = (gather_lanes<W>(p.v, I) + cross(wi, ai)) - (gather_lanes<W>(p.v, J) + cross(wj, aj));
@@ -280,78 +309,29 @@ CULM_INLINE void sphere_pair_batch(const ParticleView& p, const PairView& c, con
   }
 }
 
-/// Step 3: capsule-capsule contacts over candidate pairs with the law's force. bal: the
-/// loop's split among threads (touching pairs cost several times an apart one). Where no
-/// particle has a straight part (c.capsules false), W pairs of spheres at a time
-/// (sphere_pair_batch; tests/test_hertz.cpp compares it with the general loop bit for bit).
+template <class Law, int W, bool Capsules>
+void pair_loop(const ParticleView& p, const PairView& c, const TableView& tab, double dt, backend::Balance* bal) {
+#if CULM_HAVE_AVX2_DISPATCH
+  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+    backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
+      pair_batch<Law, 4, Capsules>(p, c, tab, dt, batch);
+    }, 4, bal);
+    return;
+  }
+#endif
+  backend::parallel_for("culm::pair_contacts", (c.n + W - 1) / W, CULM_LAMBDA(Index batch) {
+    pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
+  }, W, bal);
+}
+
+/// Step 3: contacts over the candidate pairs with the law's force, W pairs at a time
+/// (pair_batch). bal: the loop's split among threads (touching pairs cost several times an
+/// apart one).
 template <class Law, int W = math::kLanes>
 void compute_pair_contacts(const ParticleView& p, const PairView& c, const TableView& tab, double dt,
                            backend::Balance* bal = nullptr) {
-  if (!c.capsules) {
-#if CULM_HAVE_AVX2_DISPATCH
-    if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
-      backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
-        sphere_pair_batch<Law, 4>(p, c, tab, dt, batch);
-      }, 4, bal);
-      return;
-    }
-#endif
-    backend::parallel_for("culm::pair_contacts", (c.n + W - 1) / W, CULM_LAMBDA(Index batch) {
-      sphere_pair_batch<Law, W>(p, c, tab, dt, batch);
-    }, W, bal);
-    return;
-  }
-  backend::parallel_for("culm::pair_contacts", c.n, CULM_LAMBDA(Index k) {
-    using namespace math;
-    const int i = c.i(k), j = c.j(k);
-    const double ri = p.radius(i), rj = p.radius(j);
-    // the closest axis points: the centres of two spheres, otherwise of the axis segments
-    Vec3 C1 = p.x(i), C2 = p.x(j), di{0, 0, 0}, dj{0, 0, 0};
-    if (p.hl(i) > 0 || p.hl(j) > 0) {
-      const Segment si = capsule_segment(p.x(i), p.axis(i), p.hl(i));
-      const Segment sj = capsule_segment(p.x(j), p.axis(j), p.hl(j));
-      const SegmentParams sp = closest_segment_params(si.P, si.d, sj.P, sj.d);
-      C1 = si.P + sp.s * si.d; C2 = sj.P + sp.t * sj.d;
-      di = si.d; dj = sj.d;
-    }
-    ContactGeom g;
-    const double rs = ri + rj;
-    // a candidate that is apart is decided on the squared distance, without the root
-    if (norm2(C2 - C1) >= rs * rs) g.touching = false;
-    else g = contact_of_closest(C1, C2, di, ri, dj, rj);
-    if (!g.touching) {
-      // a pair that was apart at the last step already holds zero loads and history
-      if (c.touching(k)) {
-        c.shear(k) = Vec3{0, 0, 0};
-        c.touching(k) = 0;
-        c.F(k) = Vec3{0, 0, 0}; c.Ti(k) = Vec3{0, 0, 0}; c.Tj(k) = Vec3{0, 0, 0};
-      }
-      return;
-    }
-    c.touching(k) = 1;
-    const ContactParams& cp = tab.at(p.world(i), p.type(i), p.type(j));
-    const Vec3 ri_arm = g.point - p.x(i), rj_arm = g.point - p.x(j);
-    const Vec3 vrel = (p.v(i) + cross(p.w(i), ri_arm)) - (p.v(j) + cross(p.w(j), rj_arm));
-    // R* = ri rj / (ri + rj) and m* = mi mj / (mi + mj) with one division
-    const double mi = p.mass(i), mj = p.mass(j), rsum = ri + rj, msum = mi + mj;
-    const double inv = 1.0 / (rsum * msum);
-    const double Rstar = ri * rj * msum * inv, mstar = mi * mj * rsum * inv;
-    double fnh = 0;
-    Vec3 sh = c.shear(k);
-    const Vec3 F = Law::force(cp, Rstar, mstar, g.overlap, g.normal, vrel, dt, sh, fnh);
-    c.shear(k) = sh;
-    // component by component: a whole-struct copy here went through the stack (two 8-byte
-    // stores read back as one 16-byte load, a store-forwarding stall)
-    Vec3& Fk = c.F(k);
-    Fk.x = F.x; Fk.y = F.y; Fk.z = F.z;
-    if (cp.mu_r > 0) {
-      c.Ti(k) = cross(ri_arm, F) + Law::rolling_torque(cp.mu_r, fnh, norm(ri_arm), p.w(i));
-      c.Tj(k) = cross(rj_arm, -F) + Law::rolling_torque(cp.mu_r, fnh, norm(rj_arm), p.w(j));
-    } else {
-      c.Ti(k) = cross(ri_arm, F);
-      c.Tj(k) = cross(rj_arm, -F);
-    }
-  }, 1, bal);
+  if (c.capsules) pair_loop<Law, W, true>(p, c, tab, dt, bal);
+  else pair_loop<Law, W, false>(p, c, tab, dt, bal);
 }
 
 struct BondOptions {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "kernels/hertz_mindlin.hpp"
+#include "kernels/step.hpp"
 #include "test_helpers.hpp"
 
 using namespace culm;
@@ -412,12 +413,12 @@ TEST_CASE("EDEM standard rolling friction: a sphere rolling without slip deceler
   CHECK(max_slip < 0.01 * v0);  // it rolls: the contact point does not slide
 }
 
-TEST_CASE("spheres in SIMD lanes: a bed of spheres steps bit for bit as through the general capsule pair loop "
+TEST_CASE("spheres in SIMD lanes: a bed of spheres steps bit for bit as through the capsule geometry of the pair kernel "
           "(friction slip, rolling friction, two materials, contacts made and lost)",
           "[hertz][lanes]") {
   // Two runs of the same sphere bed: alone, every particle is a sphere and the pair kernel
-  // takes the sphere lanes; with one capsule far away (no candidate of any sphere) it takes
-  // the general loop. The spheres must come out bitwise the same.
+  // skips the segment geometry; with one capsule far away (no candidate of any sphere) it
+  // looks at each pair's straight parts. The spheres must come out bitwise the same.
   const auto run = [](bool with_capsule, Index& touching_min, Index& touching_max) {
     Simulation sim;
     T::setup_tables(sim, {T::internode(), T::steel()}, T::coefficients(0.5, 0.05, 0.0));
@@ -464,7 +465,128 @@ TEST_CASE("spheres in SIMD lanes: a bed of spheres steps bit for bit as through 
   CHECK(tmax_l == tmax_g);
   CHECK(tmin_l > 50);              // a bed in contact...
   CHECK(tmax_l - tmin_l > 10);     // ...whose contacts change
-  std::printf("[sphere lanes] 180 spheres, 400 steps: %zu of %zu state values differ from the general loop "
+  std::printf("[sphere lanes] 180 spheres, 400 steps: %zu of %zu state values differ from the capsule geometry "
               "(touching pairs %lld..%lld)\n",
               differ, lanes.size(), static_cast<long long>(tmin_l), static_cast<long long>(tmax_l));
+}
+
+namespace {
+/// The candidate pairs' buffers of a pair kernel call, outside the Simulation, so that one
+/// state can be run at several widths.
+struct PairBuffers {
+  std::vector<int> i, j;
+  std::vector<Vec3> shear, F, Ti, Tj;
+  std::vector<unsigned char> touching;
+  kernels::PairView view() {
+    const Index n = static_cast<Index>(i.size());
+    kernels::PairView c;
+    c.n = n;
+    c.i = {i.data(), n}; c.j = {j.data(), n};
+    c.shear = {shear.data(), n}; c.F = {F.data(), n}; c.Ti = {Ti.data(), n}; c.Tj = {Tj.data(), n};
+    c.touching = {touching.data(), n};
+    c.capsules = true;
+    return c;
+  }
+};
+template <class V> bool same_bits(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
+}
+template <int W>
+PairBuffers pairs_at_width(Simulation& sim, PairBuffers c, kernels::TableView tab, double dt) {
+  kernels::compute_pair_contacts<kernels::HertzMindlinLaw, W>(sim.particles.view(), c.view(), tab, dt);
+  return c;
+}
+}  // namespace
+
+// A loose heap of capsules and spheres (every pair kind: crossed, parallel side by side
+// and end to end, a capsule on a sphere, two spheres, apart ones whose loads are cleared),
+// plus pairs of capsules crossing at one centre, whose axes meet (the normal then is their
+// cross product).
+TEST_CASE("contact pairs in SIMD lanes (2, 4, 8 at once) give the one-pair kernel's loads and history bit for bit",
+          "[hertz][lanes]") {
+  Simulation sim;
+  T::setup_tables(sim, {T::internode(), T::steel()}, T::coefficients(0.5, 0.05, 0.0));
+  sim.tables.set_contact(0, 0, 1, PairCoefficients{0.6, 0.3, 0.05, true});   // rolling friction on 0-1 only
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const auto rv = [&](double s) { return Vec3{s * u(rng), s * u(rng), s * u(rng)}; };
+  const double r = 1e-3, len = 6e-3, pitch = 4e-3;
+  for (int a = 0; a < 5; ++a)
+    for (int b = 0; b < 5; ++b)
+      for (int c = 0; c < 4; ++c) {
+        const Vec3 x = Vec3{a * pitch, b * pitch, c * pitch} + rv(0.3 * r);
+        const int type = (a + b) % 2;
+        // every third a sphere; a third of the capsules share one axis (parallel pairs)
+        const int kind = (a + 2 * b + c) % 3;
+        const Vec3 axis = (a + c) % 3 == 0 ? Vec3{1, 0, 0} : rv(1.0);
+        if (kind == 0) sim.particles.add(T::sphere(sim, type, x, r * (1 + 0.2 * u(rng)), rv(0.3), rv(300)));
+        else sim.particles.add(T::capsule(sim, type, x, axis, r, len, rv(0.3), rv(300)));
+      }
+  // parallel and end to end, side by side: a row along x at 0.9 len and 1.9 r apart
+  for (int k = 0; k < 16; ++k)
+    sim.particles.add(T::capsule(sim, k % 2, Vec3{0.9 * len * (k / 2), 0.04 + 1.9 * r * (k % 2), 0}, Vec3{1, 0, 0}, r,
+                                 len, rv(0.3), rv(300)));
+  // five pairs whose axes meet at their centres, (cos a, 0, sin a) on y: in different lanes
+  // of a batch, each with its own normal (-sin a, 0, cos a)
+  const auto tilted = [](int k) { return Vec3{std::cos(0.3 * k), 0, std::sin(0.3 * k)}; };
+  for (int k = 0; k < 5; ++k) {
+    const Vec3 meet{0.1 + 0.02 * k, 0.1, 0.1};
+    sim.particles.add(T::capsule(sim, 0, meet, tilted(k), r, len, rv(0.3), rv(300)));
+    sim.particles.add(T::capsule(sim, 1, meet, Vec3{0, 1, 0}, r, len, rv(0.3), rv(300)));
+  }
+  sim.settings.dt = 1e-8;
+  sim.settings.skin = 1.5e-3;   // a wide skin: many candidates apart
+  sim.initialize();
+  const int nt = sim.tables.ntypes();
+  std::vector<kernels::ContactParams> table(static_cast<std::size_t>(nt * nt));
+  for (int a = 0; a < nt; ++a)
+    for (int b = 0; b < nt; ++b) table[sim.tables.idx(0, a, b)] = sim.tables.contact_params(0, a, b);
+  const kernels::TableView tab{nt, {table.data(), static_cast<Index>(table.size())}};
+  // every candidate with some history and stale loads, flagged touching: an apart one is cleared
+  PairBuffers c0;
+  for (const auto& [i, j] : sim.candidate_list()) {
+    c0.i.push_back(i); c0.j.push_back(j);
+    c0.shear.push_back(rv(1e-6)); c0.F.push_back(rv(1.0)); c0.Ti.push_back(rv(1e-3)); c0.Tj.push_back(rv(1e-3));
+    c0.touching.push_back(1);
+  }
+  const Index n = static_cast<Index>(c0.i.size());
+  REQUIRE(n % 8 != 0);
+  const PairBuffers one = pairs_at_width<1>(sim, c0, tab, sim.dt());
+  Index touching = 0;
+  std::vector<Index> crossed;
+  const Index first_crossing = sim.particles.size() - 10;
+  for (Index k = 0; k < n; ++k) {
+    touching += one.touching[k];
+    if (one.i[k] >= first_crossing && one.j[k] == one.i[k] + 1 && (one.i[k] - first_crossing) % 2 == 0)
+      crossed.push_back(k);
+  }
+  // a mix of touching and apart pairs, and the crossing pairs pushed along their axes'
+  // cross product
+  CHECK(touching > 20);
+  CHECK(n - touching > 20);
+  REQUIRE(crossed.size() == 5);
+  int lanes_of_crossed = 0;
+  for (const Index k : crossed) {
+    const int m = static_cast<int>(one.i[k] - first_crossing) / 2;
+    const Vec3 normal{-std::sin(0.3 * m), 0, std::cos(0.3 * m)};
+    CHECK(one.touching[k] == 1);
+    CHECK(std::fabs(dot(one.F[k], normal)) > 0.99 * norm(one.F[k]));
+    lanes_of_crossed |= 1 << (k % 4);
+  }
+  CHECK(lanes_of_crossed > 1);   // not all in the first lane of a batch
+  const auto compare = [&](const PairBuffers& w) {
+    CHECK(same_bits(w.touching, one.touching));
+    CHECK(same_bits(w.shear, one.shear));
+    CHECK(same_bits(w.F, one.F));
+    CHECK(same_bits(w.Ti, one.Ti));
+    CHECK(same_bits(w.Tj, one.Tj));
+  };
+#if CULM_HAVE_PACK
+  compare(pairs_at_width<2>(sim, c0, tab, sim.dt()));
+  compare(pairs_at_width<4>(sim, c0, tab, sim.dt()));
+  compare(pairs_at_width<8>(sim, c0, tab, sim.dt()));
+#endif
+  compare(pairs_at_width<culm::math::kLanes>(sim, c0, tab, sim.dt()));   // 4 in AVX2 where the CPU has it
+  std::printf("[pair lanes] %lld candidates of %lld particles (%lld touching) at widths 1, 2, 4, 8: bitwise equal\n",
+              static_cast<long long>(n), static_cast<long long>(sim.particles.size()), static_cast<long long>(touching));
 }
