@@ -43,8 +43,10 @@ CULM_INLINE SegmentParamsT<R> closest_segment_params(math::Vec3T<R> P1, math::Ve
   if (any(both & skew)) {
     sb = clamp((b * f - c * e) / den, zero, one);
     tb = (b * sb + f) / e;
+    // t outside [0, 1]: t at the end, s again (a division each, only where a lane needs it)
     const auto below = tb < zero, above = tb > one;
-    sb = select(below, clamp(-c / a, zero, one), select(above, clamp((b - c) / a, zero, one), sb));
+    if (any(below)) sb = select(below, clamp(-c / a, zero, one), sb);
+    if (any(above)) sb = select(above, clamp((b - c) / a, zero, one), sb);
     tb = select(below, zero, select(above, one, tb));
   }
   if (any(both & !skew)) {

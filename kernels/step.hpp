@@ -487,9 +487,15 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
       for (int m = 0; m < count; ++m) { pts[m] = pc.point[m]; ov[m] = pc.overlap[m]; nrm[m] = -G.dir; }
     } else {
       const Segment s = capsule_segment(p.x(i), axis, p.hl(i));
-      const Vec3 Q = G.point - G.half_length * G.dir;
-      const ContactGeom cg = segment_contact(s.P, s.d, r, Q, (2.0 * G.half_length) * G.dir, G.radius);
-      if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
+      const Vec3 Q = G.point - G.half_length * G.dir, dq = (2.0 * G.half_length) * G.dir;
+      // segment_contact, with a pair that is apart decided on the squared distance
+      const SegmentParams sp = closest_segment_params(s.P, s.d, Q, dq);
+      const Vec3 C1 = s.P + sp.s * s.d, C2 = Q + sp.t * dq;
+      const double rs = r + G.radius;
+      if (norm2(C2 - C1) < rs * rs) {
+        const ContactGeom cg = contact_of_closest(C1, C2, s.d, r, dq, G.radius);
+        if (cg.touching) { count = 1; pts[0] = cg.point; ov[0] = cg.overlap; nrm[0] = cg.normal; }
+      }
     }
     const int nslots = G.kind == 0 ? 2 : 1;
     for (int m = 0; m < nslots; ++m) {
