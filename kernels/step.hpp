@@ -160,9 +160,8 @@ CULM_INLINE auto kick_lanes(BodyLanes<W>& s, double dt, Scheme scheme, double vm
   return ok;
 }
 
-/// Step 1 over all particles with the loads of the last step (p.f, p.t), W at a time (the
-/// last n % W one by one). Returns the largest squared displacement since the last
-/// neighbour build (start_lanes).
+/// Step 1 for particles k0..k0 + W - 1 with the loads of the last step (p.f, p.t); m: the
+/// largest squared displacement so far.
 template <int W>
 CULM_INLINE void start_batch(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme, Index k0,
                              double& m) {
@@ -171,6 +170,9 @@ CULM_INLINE void start_batch(const ParticleView& p, Span<Vec3> tip_ref, double d
   store_body<W>(p, k0, s, true);
   for (int l = 0; l < W; ++l) m = math::lane(d2, l) > m ? math::lane(d2, l) : m;
 }
+/// Step 1 over all particles with the loads of the last step, W at a time (the last n % W
+/// one by one). Returns the largest squared displacement since the last neighbour build
+/// (start_lanes).
 template <int W = math::kLanes>
 inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double dt, Scheme scheme,
                               backend::Balance* bal = nullptr) {
