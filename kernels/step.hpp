@@ -133,7 +133,7 @@ CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index
     s.axis = axis_z(s.q);
     const V a = s.hl * s.axis;
     const R d0 = norm2(s.x - a - tip0), d1 = norm2(s.x + a - load_lanes<W>(tip_ref, n + k0));
-    d2 = select(sphere, d2, select(d0 > d1, d0, d1));
+    d2 = select(sphere, d2, max(d0, d1));
   }
   return d2;
 }
@@ -524,7 +524,7 @@ enum class Finish {
   Store,      ///< store the loads (p.f, p.t) only: the loads at t = 0
   Kick,       ///< store the loads, second half kick
   KickStart,  ///< second half kick, then the next step's first half kick and drift
-              ///< (start_particle) with the same loads in registers: one pass over the
+              ///< (start_lanes) with the same loads in registers: one pass over the
               ///< particles instead of two; p.f, p.t are not written
 };
 
