@@ -16,7 +16,8 @@ namespace culm::kernels {
 
 enum class Scheme { Verlet, Euler };
 
-CULM_INLINE Vec3 particle_axis(Quat q) { return math::axis_z(q); }
+/// A particle's axis: its body z axis in the world frame (one or W particles).
+template <class R> CULM_INLINE math::Vec3T<R> particle_axis(math::QuatT<R> q) { return math::axis_z(q); }
 
 /// Bounding-sphere test of a geometry: can a body whose points lie within `reach` of x touch
 /// it? The kernel asks it with the body's reach, the candidate build with reach + skin.
@@ -43,6 +44,11 @@ struct BodyLanes {
   Mask moving;   ///< not frozen
 };
 
+/// Lane l of a vector of W lanes.
+template <int W>
+CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
+  return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
+}
 template <int W>
 CULM_INLINE math::Vec3T<math::Real<W>> load_lanes(Span<Vec3> v, Index k0) {
   return {math::from_lanes<W>([&](int l) { return v(k0 + l).x; }),
@@ -88,7 +94,7 @@ CULM_INLINE void store_body(const ParticleView& p, Index k0, const BodyLanes<W>&
   for (int l = 0; l < W; ++l) {
     Quat& o = p.q(k0 + l);
     o.w = lane(s.q.w, l); o.x = lane(s.q.x, l); o.y = lane(s.q.y, l); o.z = lane(s.q.z, l);
-    if (lane(s.hl, l) != 0) p.axis(k0 + l) = Vec3{lane(s.axis.x, l), lane(s.axis.y, l), lane(s.axis.z, l)};
+    if (lane(s.hl, l) != 0) p.axis(k0 + l) = lane_of<W>(s.axis, l);
   }
 }
 
@@ -130,7 +136,7 @@ CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index
   const V tip0 = load_lanes<W>(tip_ref, k0);
   R d2 = norm2(s.x - tip0);
   if (any(!sphere)) {
-    s.axis = axis_z(s.q);
+    s.axis = particle_axis(s.q);
     const V a = s.hl * s.axis;
     const R d0 = norm2(s.x - a - tip0), d1 = norm2(s.x + a - load_lanes<W>(tip_ref, n + k0));
     d2 = select(sphere, d2, max(d0, d1));
@@ -195,10 +201,6 @@ CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const I* idx) 
 template <int W, class I>
 CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const I* idx) {
   return math::from_lanes<W>([&](int l) { return v(idx[l]); });
-}
-template <int W>
-CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
-  return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
 }
 
 /// W candidate pairs at once (W = 1: one pair, R = double): the closest points of the two
@@ -551,11 +553,7 @@ CULM_INLINE void finish_batch(const ParticleView& p, const PairView& c, const Bo
     if (mode != Finish::KickStart) { p.f(k) = Fs[l]; p.t(k) = Ts[l]; }
   }
   if (mode == Finish::Store) return;
-  const auto lanes = [&](auto f) { return from_lanes<W>(f); };
-  const Vec3T<Real<W>> F{lanes([&](int l) { return Fs[l].x; }), lanes([&](int l) { return Fs[l].y; }),
-                         lanes([&](int l) { return Fs[l].z; })};
-  const Vec3T<Real<W>> T{lanes([&](int l) { return Ts[l].x; }), lanes([&](int l) { return Ts[l].y; }),
-                         lanes([&](int l) { return Ts[l].z; })};
+  const Vec3T<Real<W>> F = load_lanes<W>(Span<Vec3>{Fs, W}, 0), T = load_lanes<W>(Span<Vec3>{Ts, W}, 0);
   BodyLanes<W> s = load_body<W>(p, k0);
   const auto ok = kick_lanes<W>(s, dt, scheme, vmax2, F, T);
   for (int l = 0; l < W; ++l)

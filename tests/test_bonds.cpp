@@ -16,6 +16,7 @@
 #include "core/bend.hpp"
 #include "core/stalk.hpp"
 #include "kernels/step.hpp"
+#include "test_helpers.hpp"
 
 using namespace bondtest;
 using culm::Index;
@@ -728,7 +729,7 @@ void restore(Simulation& sim, const BondSnapshot& s) {
   }
   B.to_device();
 }
-bool same_bits(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
+using culm::test::same_bits;
 /// Runs the bond kernel at width W from the snapshot s; returns what it left.
 template <int W>
 BondSnapshot bonds_at_width(Simulation& sim, const BondSnapshot& s, double damping, bool& broke) {
@@ -777,18 +778,17 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       CHECK(count(K::kBondBrokenTension) == 3);   // bonds 1, 5, 9
       CHECK(count(K::kBondBrokenShear) == 1 + 3);   // 3, and 2, 6, 10
       CHECK(count(K::kBondIntact) == N - 1 - 7);
-      CHECK(same_bits(&one.state[3], &s0.state[3], sizeof(K::BondState)));
+      CHECK(same_bits(std::vector<K::BondState>{one.state[3]}, std::vector<K::BondState>{s0.state[3]}));
       double loads = 0;
       for (const Vec3& f : one.F) loads += norm(f);
       CHECK(loads > 0);
       const auto compare = [&](const BondSnapshot& w, bool broke) {
-        const std::size_t nb = one.state.size();
         CHECK(broke == broke1);
-        CHECK(same_bits(w.state.data(), one.state.data(), nb * sizeof(K::BondState)));
-        CHECK(same_bits(w.status.data(), one.status.data(), nb));
-        CHECK(same_bits(w.F.data(), one.F.data(), nb * sizeof(Vec3)));
-        CHECK(same_bits(w.Ti.data(), one.Ti.data(), nb * sizeof(Vec3)));
-        CHECK(same_bits(w.Tj.data(), one.Tj.data(), nb * sizeof(Vec3)));
+        CHECK(same_bits(w.state, one.state));
+        CHECK(same_bits(w.status, one.status));
+        CHECK(same_bits(w.F, one.F));
+        CHECK(same_bits(w.Ti, one.Ti));
+        CHECK(same_bits(w.Tj, one.Tj));
       };
 #if CULM_HAVE_PACK
       bool b2 = false, b4 = false, b8 = false;

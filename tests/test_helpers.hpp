@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -25,6 +26,12 @@ using math::Quat;
 using math::Vec3;
 
 constexpr double kPi = 3.14159265358979323846;
+
+/// Whether two arrays (std::vector) hold the same values bit for bit: what the tests of the
+/// SIMD lanes compare.
+template <class V> bool same_bits(const V& a, const V& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
+}
 
 // ---------------------------------------------------------------- materials, particles
 

@@ -488,9 +488,6 @@ struct PairBuffers {
     return c;
   }
 };
-template <class V> bool same_bits(const V& a, const V& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
-}
 template <int W>
 PairBuffers pairs_at_width(Simulation& sim, PairBuffers c, kernels::TableView tab, double dt) {
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw, W>(sim.particles.view(), c.view(), tab, dt);
@@ -575,11 +572,11 @@ TEST_CASE("contact pairs in SIMD lanes (2, 4, 8 at once) give the one-pair kerne
   }
   CHECK(lanes_of_crossed > 1);   // not all in the first lane of a batch
   const auto compare = [&](const PairBuffers& w) {
-    CHECK(same_bits(w.touching, one.touching));
-    CHECK(same_bits(w.shear, one.shear));
-    CHECK(same_bits(w.F, one.F));
-    CHECK(same_bits(w.Ti, one.Ti));
-    CHECK(same_bits(w.Tj, one.Tj));
+    CHECK(T::same_bits(w.touching, one.touching));
+    CHECK(T::same_bits(w.shear, one.shear));
+    CHECK(T::same_bits(w.F, one.F));
+    CHECK(T::same_bits(w.Ti, one.Ti));
+    CHECK(T::same_bits(w.Tj, one.Tj));
   };
 #if CULM_HAVE_PACK
   compare(pairs_at_width<2>(sim, c0, tab, sim.dt()));

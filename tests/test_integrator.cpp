@@ -163,10 +163,8 @@ void body_restore(ParticleStore& P, const BodySnapshot& s) {
   }
   P.to_device();
 }
-template <class T> bool same_bits(const std::vector<T>& a, const std::vector<T>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(T)) == 0;
-}
 bool same_state(const BodySnapshot& a, const BodySnapshot& b) {
+  using T::same_bits;
   return same_bits(a.x, b.x) && same_bits(a.v, b.v) && same_bits(a.L, b.L) && same_bits(a.w, b.w) &&
          same_bits(a.axis, b.axis) && same_bits(a.q, b.q) && same_bits(a.f, b.f) && same_bits(a.t, b.t);
 }
@@ -286,7 +284,7 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
         CHECK(one.kick_start.q[k].x != s0.q[k].x);
         CHECK(one.kick.f[k].x != s0.f[k].x);   // a finish without a start stores the loads
         if (k % 5 != 2) CHECK(one.kick.L[k].x != s0.L[k].x);
-        else CHECK(same_bits(std::vector<Vec3>{one.kick.v[k]}, std::vector<Vec3>{s0.v[k]}));
+        else CHECK(T::same_bits(std::vector<Vec3>{one.kick.v[k]}, std::vector<Vec3>{s0.v[k]}));
       }
       const auto compare = [&](const WidthResult& r) {
         CHECK(same_state(r.start, one.start));
