@@ -27,6 +27,13 @@ endif()
 # error branch in the kernels' inner loops.
 add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-fno-math-errno>)
 
+# No a * b + c contracted into one fused multiply-add: where the target has FMA (AVX-512,
+# -march=native) GCC would contract by default in C++, and a lane of a pack would then
+# round differently from the scalar code (backends/pack.hpp, the kernels' width tests).
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-ffp-contract=off>)
+endif()
+
 # Packs of 4 or 8 doubles (backends/pack.hpp) are vector types wider than the default
 # target's registers; every function taking one is inlined, so GCC's note that passing
 # them by value changed ABI in GCC 4.6 concerns no call that exists.

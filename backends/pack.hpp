@@ -46,20 +46,42 @@ constexpr int kLanes = 2;
 /// Host kernels may also be compiled for AVX2 (4 lanes in 16 registers of 4 doubles, without
 /// FMA, so each lane's operations stay those of the scalar code) and take that path at run
 /// time where the CPU has it: on a build for the default x86-64 target with GCC, where no
-/// device runs the kernels. CULM_NO_AVX2=1 in the environment keeps the default path.
+/// device runs the kernels. CULM_LANES=2 in the environment keeps the build's own (SSE2)
+/// path; tests choose each path with set_dispatch_lanes. (An 8-lane AVX-512 copy by the
+/// same target attribute ran the tube benchmark 1.41 -> 1.62 s, slower than AVX2: GCC's
+/// inlined callees build its packs lane by lane there with masked broadcasts. A build for
+/// the machine, CULM_NATIVE=ON, compiles everything for AVX-512 and runs 8 lanes well.)
 #if CULM_HAVE_PACK && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__AVX2__) && \
     !CULM_DEVICE_KERNELS
-#define CULM_HAVE_AVX2_DISPATCH 1
+#define CULM_HAVE_WIDE_DISPATCH 1
 #define CULM_TARGET_AVX2 __attribute__((target("avx2")))
-inline bool cpu_has_avx2() {
-  static const bool on = [] {
-    const char* off = std::getenv("CULM_NO_AVX2");
-    return __builtin_cpu_supports("avx2") && !(off && off[0] == '1');
-  }();
-  return on;
+namespace detail {
+/// The widest path this CPU runs, capped by CULM_LANES.
+inline int best_dispatch_lanes() {
+  int best = __builtin_cpu_supports("avx2") ? 4 : kLanes;
+  if (const char* cap = std::getenv("CULM_LANES")) {
+    const int c = std::atoi(cap);
+    if (c >= kLanes && c < best) best = kLanes;
+  }
+  return best;
+}
+inline int& dispatch_lanes_slot() {
+  static int lanes = best_dispatch_lanes();
+  return lanes;
+}
+}  // namespace detail
+/// The lanes the host kernels run in: 4 (AVX2) or kLanes (the build's own).
+inline int dispatch_lanes() { return detail::dispatch_lanes_slot(); }
+/// Caps the lanes the kernels run in at `lanes` (at most what the CPU and CULM_LANES allow)
+/// and returns the width now taken (for the tests, which compare every path).
+inline int set_dispatch_lanes(int lanes) {
+  const int best = detail::best_dispatch_lanes();
+  return detail::dispatch_lanes_slot() = lanes >= 4 && best >= 4 ? 4 : kLanes;
 }
 #else
-#define CULM_HAVE_AVX2_DISPATCH 0
+#define CULM_HAVE_WIDE_DISPATCH 0
+inline int dispatch_lanes() { return kLanes; }
+inline int set_dispatch_lanes(int) { return kLanes; }
 #endif
 
 template <int W> struct Pack;

@@ -1,13 +1,16 @@
 #!/bin/bash
 # culm throughput benchmark, one command (see bench/README.md):
 #
-#   bench/run.sh [--quick] [--skip-peers] [--no-build] [-- BENCH.PY OPTIONS]
+#   bench/run.sh [--quick] [--skip-peers] [--no-build] [--native] [-- BENCH.PY OPTIONS]
 #
 #   --quick       tiny sizes, one run each, culm only unless the peers are already
 #                 installed; installs nothing; < 1 min. Exits non-zero if a culm workload
 #                 fails (CI runs this so that the benchmark cannot rot; it is not a test).
 #   --skip-peers  culm only; installs nothing
 #   --no-build    use the existing build (default: configure and build culm in Release)
+#   --native      build culm for this machine's CPU (CULM_NATIVE=ON, -march=native: on
+#                 an AVX-512 CPU 8 lanes; results bitwise the same); default: the
+#                 portable x86-64 build that README's set-up makes (2 lanes + AVX2 copy)
 #   after --, options go to bench/bench.py (--only, --threads, --repeats, --culm, --report)
 #
 # Environment: BUILD_DIR (default: build, relative to the repository root).
@@ -17,13 +20,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-quick=0 skip_peers=0 build=1
+quick=0 skip_peers=0 build=1 native=OFF
 extra=()
 while [ $# -gt 0 ]; do
     case "$1" in
         --quick) quick=1 ;;
         --skip-peers) skip_peers=1 ;;
         --no-build) build=0 ;;
+        --native) native=ON ;;
         --) shift; extra=("$@"); break ;;
         -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "bench/run.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
@@ -34,7 +38,7 @@ done
 BUILD_DIR=${BUILD_DIR:-build}
 if [ "$build" = 1 ]; then
     echo "== building culm (Release) in $BUILD_DIR"
-    cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null
+    cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DCULM_NATIVE=$native >/dev/null
     cmake --build "$BUILD_DIR" -j2 --target culm triad
 fi
 CULM="$BUILD_DIR/cli/culm"

@@ -1,12 +1,17 @@
 #include "core/version.hpp"
 
 #include "backends/backend.hpp"
+#include "backends/pack.hpp"
 #include "culm/config.hpp"
 #include "culm_git_hash.hpp"
 
 namespace culm {
 const char* git_hash() { return CULM_GIT_HASH; }
 std::string version_string() {
-  return std::string(CULM_VERSION) + " (git " + CULM_GIT_HASH + ", backend " + backend::name() + ")";
+  // the kernels' SIMD lanes as this run takes them (backends/pack.hpp)
+  const int built = math::kLanes, run = math::dispatch_lanes();
+  std::string lanes = std::to_string(run) + " lanes";
+  if (run != built) lanes += " (AVX2 copy; built for " + std::to_string(built) + ")";
+  return std::string(CULM_VERSION) + " (git " + CULM_GIT_HASH + ", backend " + backend::name() + ", " + lanes + ")";
 }
 }  // namespace culm

@@ -315,8 +315,9 @@ CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const Tabl
 
 template <class Law, int W, bool Capsules>
 void pair_loop(const ParticleView& p, const PairView& c, const TableView& tab, double dt, backend::Balance* bal) {
-#if CULM_HAVE_AVX2_DISPATCH
-  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+#if CULM_HAVE_WIDE_DISPATCH
+  // the build's width taken in AVX2's registers where the CPU has them (pack.hpp)
+  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
     backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
       pair_batch<Law, 4, Capsules>(p, c, tab, dt, batch);
     }, 4, bal);
@@ -346,7 +347,7 @@ struct BondOptions {
 /// One batch of W bonds of compute_bonds (below).
 template <class Law, int W>
 CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index batch,
-                            int& any) {
+                            int& broke) {
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
@@ -360,17 +361,37 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     if (batch * W + l < b.n && b.status(k[l]) == kBondIntact) live |= 1 << l;
   }
   if (live == 0) return;
-  // each field's lanes in registers (from_lanes)
+  // each field's lanes in registers (from_lanes); one set for all lanes (the usual case:
+  // a bond's set comes from its type pair) is broadcast
   const auto lanes = [&](auto f) { return from_lanes<W>(f); };
-  const auto set = [&](int l) -> const BondParams& { return b.sets(b.param(k[l])); };
+  int P[W];
+  bool one_set = true;
+  for (int l = 0; l < W; ++l) {
+    P[l] = b.param(k[l]);
+    one_set = one_set && P[l] == P[0];
+  }
+  const auto set = [&](int l) -> const BondParams& { return b.sets(P[l]); };
+  const BondParams& s0 = set(0);
   BondParamsT<R> bp;
-  bp.kn = lanes([&](int l) { return set(l).kn; });
-  bp.kt = lanes([&](int l) { return set(l).kt; });
-  bp.kb = lanes([&](int l) { return set(l).kb; });
-  bp.ktw = lanes([&](int l) { return set(l).ktw; });
-  bp.RB = lanes([&](int l) { return set(l).RB; });
-  bp.sigma_lim = lanes([&](int l) { return set(l).sigma_lim; });
-  bp.tau_lim = lanes([&](int l) { return set(l).tau_lim; });
+  if (one_set) {
+    bp.kn = s0.kn; bp.kt = s0.kt; bp.kb = s0.kb; bp.ktw = s0.ktw; bp.RB = s0.RB;
+    bp.sigma_lim = s0.sigma_lim; bp.tau_lim = s0.tau_lim;
+    bp.sqrt_kn = s0.sqrt_kn; bp.sqrt_kt = s0.sqrt_kt; bp.sqrt_kb = s0.sqrt_kb; bp.sqrt_ktw = s0.sqrt_ktw;
+  } else {
+    bp.kn = lanes([&](int l) { return set(l).kn; });
+    bp.kt = lanes([&](int l) { return set(l).kt; });
+    bp.kb = lanes([&](int l) { return set(l).kb; });
+    bp.ktw = lanes([&](int l) { return set(l).ktw; });
+    bp.RB = lanes([&](int l) { return set(l).RB; });
+    bp.sigma_lim = lanes([&](int l) { return set(l).sigma_lim; });
+    bp.tau_lim = lanes([&](int l) { return set(l).tau_lim; });
+    if (opt.damping > 0) {
+      bp.sqrt_kn = lanes([&](int l) { return set(l).sqrt_kn; });
+      bp.sqrt_kt = lanes([&](int l) { return set(l).sqrt_kt; });
+      bp.sqrt_kb = lanes([&](int l) { return set(l).sqrt_kb; });
+      bp.sqrt_ktw = lanes([&](int l) { return set(l).sqrt_ktw; });
+    }
+  }
   BondStateT<R> s;
   s.fn = lanes([&](int l) { return b.state(k[l]).fn; });
   s.mn = lanes([&](int l) { return b.state(k[l]).mn; });
@@ -382,16 +403,16 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   const R sj_anchor = lanes([&](int l) { return b.anchor_j(k[l]); });
   R sm = 0.0, sI = 0.0;
   if (opt.damping > 0) {
-    bp.sqrt_kn = lanes([&](int l) { return set(l).sqrt_kn; });
-    bp.sqrt_kt = lanes([&](int l) { return set(l).sqrt_kt; });
-    bp.sqrt_kb = lanes([&](int l) { return set(l).sqrt_kb; });
-    bp.sqrt_ktw = lanes([&](int l) { return set(l).sqrt_ktw; });
     sm = lanes([&](int l) { return b.sqrt_mstar(k[l]); });
     sI = lanes([&](int l) { return b.sqrt_istar(k[l]); });
   }
   const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
-  const BondGeomT<R> g = bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I),
-                                       xj, gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
+  // anchors at the centres (spheres; bond_geometry's x + 0 axis is x): no axis to read
+  const bool centred = !any((si_anchor != R(0)) | (sj_anchor != R(0)));
+  const BondGeomT<R> g =
+      centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
+              : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
+                              gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
   BondLoadsT<R> out;
   const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
                               gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
@@ -402,7 +423,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     if (lane(st.tension, l) || lane(st.shear, l)) {
       b.status(m) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
       b.F(m) = Vec3{0, 0, 0}; b.Ti(m) = Vec3{0, 0, 0}; b.Tj(m) = Vec3{0, 0, 0};
-      any = 1;
+      broke = 1;
       continue;
     }
     BondState& t = b.state(m);
@@ -421,10 +442,9 @@ template <class Law, int W = math::kLanes>
 bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt,
                    backend::Balance* bal = nullptr) {
   int broke = 0;
-#if CULM_HAVE_AVX2_DISPATCH
-  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
-    const Index nb4 = (b.n + 3) / 4;
-    backend::parallel_reduce("culm::bonds", nb4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
+#if CULM_HAVE_WIDE_DISPATCH
+  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
+    backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
       bond_batch<Law, 4>(p, b, dt, opt, batch, any);
     }, backend::Max<int>(broke), 4, bal);
     return broke > 0;
@@ -602,8 +622,8 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
   const double vmax2 = vmax * vmax;
   double maxd2 = 0;
-#if CULM_HAVE_AVX2_DISPATCH
-  if (W == math::kLanes && W < 4 && math::cpu_has_avx2()) {
+#if CULM_HAVE_WIDE_DISPATCH
+  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
     backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
       finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
     }, backend::Max<double>(maxd2), kSensorBlock, bal);

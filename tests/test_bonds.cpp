@@ -791,6 +791,9 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
         CHECK(same_bits(w.Tj, one.Tj));
       };
 #if CULM_HAVE_PACK
+      // the generic widths in the build's own registers (the dispatch held at kLanes, so
+      // that width 2 is its own copy too)
+      const int was = culm::math::set_dispatch_lanes(culm::math::kLanes);
       bool b2 = false, b4 = false, b8 = false;
       const BondSnapshot w2 = bonds_at_width<2>(sim, s0, damping, b2);
       compare(w2, b2);
@@ -798,15 +801,16 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       compare(w4, b4);
       const BondSnapshot w8 = bonds_at_width<8>(sim, s0, damping, b8);
       compare(w8, b8);
+      culm::math::set_dispatch_lanes(was);
 #endif
-#if CULM_HAVE_AVX2_DISPATCH
-      const bool avx2 = culm::math::cpu_has_avx2();
-#else
-      const bool avx2 = false;
-#endif
-      // the build's own width, kLanes, runs as 4 lanes in AVX2 where the CPU has it
-      std::printf("[bond lanes] %s: 13 bonds at widths 1, 2, 4, 8 (built for %d%s): bitwise equal\n",
-                  damping > 0 ? "dashpots" : "no dashpots", culm::math::kLanes, avx2 ? ", run as 4 in AVX2" : "");
+      // the build's own width on each path the CPU takes it (wider registers, pack.hpp)
+      const std::string paths = culm::test::on_each_dispatch([&] {
+        bool bk = false;
+        const BondSnapshot wk = bonds_at_width<culm::math::kLanes>(sim, s0, damping, bk);
+        compare(wk, bk);
+      });
+      std::printf("[bond lanes] %s: 13 bonds at widths 1, 2, 4, 8 and dispatched as %s: bitwise equal\n",
+                  damping > 0 ? "dashpots" : "no dashpots", paths.c_str());
     }
   }
 }

@@ -33,6 +33,24 @@ template <class V> bool same_bits(const V& a, const V& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
 }
 
+/// Runs f() once on each path the kernels' run-time dispatch takes on this CPU for the
+/// build's own width (backends/pack.hpp: kLanes itself, and 4 lanes in AVX2) and returns
+/// the widths run, as "2, 4"; the dispatch is left as it was.
+template <class F> std::string on_each_dispatch(F&& f) {
+  const int was = math::dispatch_lanes();
+  std::string ran;
+  int last = 0;
+  for (const int w : {math::kLanes, 4}) {
+    const int got = math::set_dispatch_lanes(w);
+    if (got == last) continue;
+    last = got;
+    f();
+    ran += (ran.empty() ? "" : ", ") + std::to_string(got);
+  }
+  math::set_dispatch_lanes(was);
+  return ran;
+}
+
 // ---------------------------------------------------------------- materials, particles
 
 /// Stalk-model materials (SPEC 1.2/9): internode tissue and the steel of the rig.
