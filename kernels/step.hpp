@@ -273,15 +273,26 @@ CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const Tabl
       const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), msum = mi + mj;
       const R inv = 1.0 / (rs * msum);
       const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
-      const auto param = [&](int l) -> const ContactParams& {
-        return tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
-      };
-      const ContactLawParams<R> cp{lanes([&](int l) { return param(l).Estar; }),
-                                   lanes([&](int l) { return param(l).Gstar; }),
-                                   lanes([&](int l) { return param(l).beta; }),
-                                   lanes([&](int l) { return param(l).mu_s; }),
-                                   lanes([&](int l) { return param(l).kt_kn; })};
-      const R mu_r = lanes([&](int l) { return param(l).mu_r; });
+      // each lane's parameters, read once; one set for all lanes (one material pair in
+      // one world, the usual case) broadcast
+      const ContactParams* pl[W];
+      bool one_set = true;
+      for (int l = 0; l < W; ++l) {
+        pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
+        one_set = one_set && pl[l] == pl[0];
+      }
+      ContactLawParams<R> cp;
+      R mu_r;
+      if (one_set) {
+        const ContactParams& q0 = *pl[0];
+        cp = {q0.Estar, q0.Gstar, q0.beta, q0.mu_s, q0.kt_kn};
+        mu_r = q0.mu_r;
+      } else {
+        cp = {lanes([&](int l) { return pl[l]->Estar; }), lanes([&](int l) { return pl[l]->Gstar; }),
+              lanes([&](int l) { return pl[l]->beta; }), lanes([&](int l) { return pl[l]->mu_s; }),
+              lanes([&](int l) { return pl[l]->kt_kn; })};
+        mu_r = lanes([&](int l) { return pl[l]->mu_r; });
+      }
       V sh = gather_lanes<W>(c.shear, k);
       R fnh = 0.0;
       const V F = Law::force(cp, Rstar, mstar, overlap, nrm, vrel, dt, sh, fnh);
