@@ -791,9 +791,6 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
         CHECK(same_bits(w.Tj, one.Tj));
       };
 #if CULM_HAVE_PACK
-      // the generic widths in the build's own registers (the dispatch held at kLanes, so
-      // that width 2 is its own copy too)
-      const int was = culm::math::set_dispatch_lanes(culm::math::kLanes);
       bool b2 = false, b4 = false, b8 = false;
       const BondSnapshot w2 = bonds_at_width<2>(sim, s0, damping, b2);
       compare(w2, b2);
@@ -801,7 +798,6 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       compare(w4, b4);
       const BondSnapshot w8 = bonds_at_width<8>(sim, s0, damping, b8);
       compare(w8, b8);
-      culm::math::set_dispatch_lanes(was);
 #endif
       // the build's own width on each path the CPU takes it (wider registers, pack.hpp)
       const std::string paths = culm::test::on_each_dispatch([&] {

@@ -579,11 +579,9 @@ TEST_CASE("contact pairs in SIMD lanes (2, 4, 8 at once) give the one-pair kerne
     CHECK(T::same_bits(w.Tj, one.Tj));
   };
 #if CULM_HAVE_PACK
-  const int was = culm::math::set_dispatch_lanes(culm::math::kLanes);   // width 2 in its own copy too
   compare(pairs_at_width<2>(sim, c0, tab, sim.dt()));
   compare(pairs_at_width<4>(sim, c0, tab, sim.dt()));
   compare(pairs_at_width<8>(sim, c0, tab, sim.dt()));
-  culm::math::set_dispatch_lanes(was);
 #endif
   // the build's own width on each path the CPU takes it (wider registers, pack.hpp)
   const std::string paths =

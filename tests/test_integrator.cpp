@@ -296,11 +296,9 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
         CHECK(r.bad == one.bad);
       };
 #if CULM_HAVE_PACK
-      const int was = culm::math::set_dispatch_lanes(culm::math::kLanes);   // width 2 in its own copy too
       compare(run_width<2>(P, s0, fx, dt, scheme, vmax));
       compare(run_width<4>(P, s0, fx, dt, scheme, vmax));
       compare(run_width<8>(P, s0, fx, dt, scheme, vmax));
-      culm::math::set_dispatch_lanes(was);
 #endif
       // the build's own width on each path the CPU takes it (wider registers, pack.hpp)
       const std::string paths =
