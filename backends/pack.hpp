@@ -72,6 +72,9 @@ inline int& dispatch_lanes_slot() {
 }  // namespace detail
 /// The lanes the host kernels run in: 4 (AVX2) or kLanes (the build's own).
 inline int dispatch_lanes() { return detail::dispatch_lanes_slot(); }
+/// Whether a kernel asked for W lanes takes its AVX2 copy (W is the build's own width and
+/// the dispatch is at 4): the one test of the three kernels' dispatch blocks.
+template <int W> inline bool takes_avx2() { return W == kLanes && W < 4 && dispatch_lanes() == 4; }
 /// Caps the lanes the kernels run in at `lanes` (at most what the CPU and CULM_LANES allow)
 /// and returns the width now taken (for the tests, which compare every path).
 inline int set_dispatch_lanes(int lanes) {

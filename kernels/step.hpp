@@ -328,7 +328,7 @@ template <class Law, int W, bool Capsules>
 void pair_loop(const ParticleView& p, const PairView& c, const TableView& tab, double dt, backend::Balance* bal) {
 #if CULM_HAVE_WIDE_DISPATCH
   // the build's width taken in AVX2's registers where the CPU has them (pack.hpp)
-  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
+  if (math::takes_avx2<W>()) {
     backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
       pair_batch<Law, 4, Capsules>(p, c, tab, dt, batch);
     }, 4, bal);
@@ -454,7 +454,7 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
                    backend::Balance* bal = nullptr) {
   int broke = 0;
 #if CULM_HAVE_WIDE_DISPATCH
-  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
+  if (math::takes_avx2<W>()) {
     backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
       bond_batch<Law, 4>(p, b, dt, opt, batch, any);
     }, backend::Max<int>(broke), 4, bal);
@@ -634,7 +634,7 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   const double vmax2 = vmax * vmax;
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
-  if (W == math::kLanes && W < 4 && math::dispatch_lanes() == 4) {
+  if (math::takes_avx2<W>()) {
     backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
       finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
     }, backend::Max<double>(maxd2), kSensorBlock, bal);
