@@ -238,16 +238,14 @@ void Simulation::rebuild_neighbours() {
   pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
   // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
   touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
-  // reverse incidence: pairs in which each particle is second, in pair order
-  std::vector<Index> roff(static_cast<std::size_t>(n + 1), 0), rpair(static_cast<std::size_t>(np));
-  for (Index e = 0; e < np; ++e) roff[nbr[e] + 1]++;
-  for (Index i = 0; i < n; ++i) roff[i + 1] += roff[i];
   {
-    std::vector<Index> fill(roff.begin(), roff.end() - 1);
-    for (Index e = 0; e < np; ++e) rpair[fill[nbr[e]]++] = e;
+    // each particle's loads in gather order: its pairs, then its bonds
+    std::vector<Index> loff, load;
+    const Index nb = bonds.size();
+    build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
+    load_off_.assign(loff);
+    load_.assign(load);
   }
-  rev_off_.assign(roff);
-  rev_pair_.assign(rpair);
   std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
   for (Index k = 0; k < n; ++k) {
     const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
@@ -315,15 +313,26 @@ kernels::GeomView Simulation::geom_view() {
   return gv;
 }
 
-void Simulation::build_bond_incidence() {
-  const Index n = particles.size(), nb = bonds.size();
-  std::vector<Index> off(static_cast<std::size_t>(n + 1), 0), idx(static_cast<std::size_t>(2 * nb));
-  for (Index k = 0; k < nb; ++k) { off[bonds.i[k] + 1]++; off[bonds.j[k] + 1]++; }
+void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
+                     const int* bond_i, const int* bond_j, std::vector<Index>& off, std::vector<Index>& load) {
+  constexpr Index kBytes = static_cast<Index>(sizeof(Vec3));   // an entry's low 3 bits hold its kind
+  static_assert(sizeof(Vec3) % 8 == 0, "a Vec3's byte offset leaves three bits for the kind");
+  const Index np = static_cast<Index>(pair_j.size());
+  off.assign(static_cast<std::size_t>(n + 1), 0);
+  for (Index i = 0; i < n; ++i) off[i + 1] = pair_off[i + 1] - pair_off[i];
+  for (Index e = 0; e < np; ++e) off[pair_j[e] + 1]++;
+  for (Index m = 0; m < nbonds; ++m) { off[bond_i[m] + 1]++; off[bond_j[m] + 1]++; }
   for (Index i = 0; i < n; ++i) off[i + 1] += off[i];
+  load.resize(static_cast<std::size_t>(off[n]));
   std::vector<Index> fill(off.begin(), off.end() - 1);
-  for (Index k = 0; k < nb; ++k) { idx[fill[bonds.i[k]]++] = k; idx[fill[bonds.j[k]]++] = k; }
-  bond_off_.assign(off);
-  bond_idx_.assign(idx);
+  // the kinds in gather order: each pass appends to every particle's entries
+  for (Index i = 0; i < n; ++i)
+    for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = kBytes * e + kernels::kPairFirst;
+  for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = kBytes * e + kernels::kPairSecond;
+  for (Index m = 0; m < nbonds; ++m) {
+    load[fill[bond_i[m]]++] = kBytes * m + kernels::kBondFirst;
+    load[fill[bond_j[m]]++] = kBytes * m + kernels::kBondSecond;
+  }
 }
 
 BondIndex Simulation::add_bond(int a, int b) {
@@ -397,8 +406,8 @@ kernels::PairView Simulation::pair_view() {
 
 kernels::IncidenceView Simulation::incidence_view() {
   kernels::IncidenceView v;
-  v.pair_off = pair_off_.span(); v.rev_off = rev_off_.span(); v.rev_pair = rev_pair_.span();
-  v.bond_off = bond_off_.span(); v.bond_idx = bond_idx_.span();
+  v.off = load_off_.span();
+  v.load = load_.span();
   return v;
 }
 
@@ -446,7 +455,6 @@ void Simulation::initialize() {
   for (Index k = 0; k < n; ++k) particles.axis[k] = kernels::particle_axis(particles.q[k]);
   particles.to_device();
   bonds.to_device();
-  build_bond_incidence();
   pairs_n_ = 0;
   rebuild_neighbours();
   initialized_ = true;
@@ -571,8 +579,8 @@ double Simulation::kinetic_energy() {
 
 std::size_t Simulation::bytes() const {
   return particles.bytes() + bonds.bytes() + pi_.bytes() + pj_.bytes() + shear_.bytes() + pF_.bytes() +
-         pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + rev_off_.bytes() +
-         rev_pair_.bytes() + bond_off_.bytes() + bond_idx_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
+         pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + load_off_.bytes() +
+         load_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
          geo_idx_.bytes() + geo_shear_.bytes() +
          geo_pf_.bytes() + bad_blk_.bytes();
 }

@@ -94,6 +94,13 @@ struct TimeStepInfo {
   double recommended(double fraction) const;
 };
 
+/// Each particle's load entries in the order the gather sums them (kernels::IncidenceView):
+/// its pairs as first (row i of the half list: pair_off, n + 1 offsets), its pairs as
+/// second (pair_j: the second particle of each pair), both in pair order, then its bonds
+/// (bond_i, bond_j of nbonds bonds) in bond order. off: n + 1 offsets into load.
+void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
+                     const int* bond_i, const int* bond_j, std::vector<Index>& off, std::vector<Index>& load);
+
 class Simulation {
  public:
   ParticleStore particles;
@@ -153,7 +160,6 @@ class Simulation {
  private:
   void upload_geometry();
   void sum_geometry_forces();
-  void build_bond_incidence();
   void build_geometry_candidates();
   kernels::GeomDesc geometry_desc(int g) const;   ///< geometry g as the kernels see it at time_
   double geometry_moved() const;
@@ -178,7 +184,8 @@ class Simulation {
   Array<int> pi_, pj_;
   Array<Vec3> shear_, pF_, pTi_, pTj_;
   Array<unsigned char> touching_;
-  Array<Index> pair_off_, rev_off_, rev_pair_, bond_off_, bond_idx_;
+  Array<Index> pair_off_;
+  Array<Index> load_off_, load_;   ///< each particle's load entries (kernels::IncidenceView)
   Array<Vec3> x_ref_;
   Array<Index> bad_blk_;        // per sensor block: 1 + the last particle that went wrong
   // geometry

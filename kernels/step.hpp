@@ -468,23 +468,37 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   return broke > 0;
 }
 
-/// Step 5b: particle k's gathered load: gravity and its external force, its pairs (as
-/// first, then as second) and its bonds, always in the same order.
-CULM_INLINE void gather_particle(const ParticleView& p, const PairView& c, const BondView& b,
-                                 const IncidenceView& inc, Vec3 gravity, Index k, Vec3& Fout, Vec3& Tout) {
+/// The arrays a load entry of each kind reads (LoadKind: force and torque) and the sign of
+/// its force.
+struct LoadArrays {
+  const Vec3* F[4];
+  const Vec3* T[4];
+  double sign[2];
+};
+CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
+  return {{c.F.ptr, c.F.ptr, b.F.ptr, b.F.ptr}, {c.Ti.ptr, c.Tj.ptr, b.Ti.ptr, b.Tj.ptr}, {1.0, -1.0}};
+}
+/// The Vec3 `bytes` bytes into the array at base (an IncidenceView entry's offset).
+CULM_INLINE const Vec3& vec3_at(const Vec3* base, Index bytes) {
+  return *reinterpret_cast<const Vec3*>(reinterpret_cast<const char*>(base) + bytes);
+}
+
+/// Step 5b: particle k's gathered load: gravity and its external force, then its pairs (as
+/// first, then as second) and its bonds, always in the same order (IncidenceView). One
+/// loop over one list: each entry's kind picks its arrays and sign by index, without a
+/// branch (a multiplication by -1 is exact: F + (-1) f is F - f bit for bit).
+CULM_INLINE void gather_particle(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
+                                 Index k, Vec3& Fout, Vec3& Tout) {
   Vec3 F = p.mass(k) * gravity + p.fext(k);
   Vec3 T{0, 0, 0};
-  for (Index e = inc.pair_off(k); e < inc.pair_off(k + 1); ++e) { F += c.F(e); T += c.Ti(e); }
-  for (Index e = inc.rev_off(k); e < inc.rev_off(k + 1); ++e) {
-    const Index m = inc.rev_pair(e);
-    F -= c.F(m); T += c.Tj(m);
-  }
   // only k's own loads are read, no other particle's state: the pass that gathers can
   // also begin the next step (finish_step with a fused start)
-  for (Index e = inc.bond_off(k); e < inc.bond_off(k + 1); ++e) {
-    const Index m = inc.bond_idx(e);
-    if (b.i(m) == k) { F += b.F(m); T += b.Ti(m); }
-    else { F -= b.F(m); T += b.Tj(m); }
+  for (Index e = inc.off(k); e < inc.off(k + 1); ++e) {
+    const Index entry = inc.load(e);
+    const int kind = static_cast<int>(entry & 3);
+    const Index at = entry & ~Index{7};
+    F += la.sign[kind & 1] * vec3_at(la.F[kind], at);
+    T += vec3_at(la.T[kind], at);
   }
   Fout = F;
   Tout = T;
@@ -572,9 +586,10 @@ CULM_INLINE void finish_batch(const ParticleView& p, const PairView& c, const Bo
                               Index blk, Index& worst, double& m) {
   using namespace math;
   Vec3 Fs[W], Ts[W];
+  const LoadArrays la = load_arrays(c, b);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
-    gather_particle(p, c, b, inc, gravity, k, Fs[l], Ts[l]);
+    gather_particle(p, la, inc, gravity, k, Fs[l], Ts[l]);
     if (gv.off(k + 1) > gv.off(k)) {
       Vec3 Fg, Tg;
       geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);

@@ -35,13 +35,19 @@ struct PairView {
   bool capsules = true;           ///< false: every particle is a sphere (hl = 0)
 };
 
-/// Incidence lists (CSR) that let each particle gather its loads in a fixed order.
+/// What a particle's load entry is: its pair as first or second, its bond as first or
+/// second (odd kinds: the particle is second, it takes -F and Tj).
+enum LoadKind : int { kPairFirst = 0, kPairSecond = 1, kBondFirst = 2, kBondSecond = 3 };
+
+/// Each particle's loads in the fixed order it gathers them (CSR): its pairs as first, its
+/// pairs as second (both in pair order), then its bonds (in bond order). One list, so that
+/// the gather runs one loop per particle instead of one per kind (with a few loads of each
+/// kind the loops' exits, mispredicted, were what the gather cost). An entry is
+/// 24 m + kind: the byte offset of element m (pair or bond) of an array of Vec3 and, in its
+/// low bits, its LoadKind (built by culm::build_load_list).
 struct IncidenceView {
-  Span<Index> pair_off;   ///< n+1: pairs of row i are [pair_off[i], pair_off[i+1]) (i is first)
-  Span<Index> rev_off;    ///< n+1: pairs where the particle is second
-  Span<Index> rev_pair;
-  Span<Index> bond_off;   ///< n+1
-  Span<Index> bond_idx;   ///< bonds of each particle
+  Span<Index> off;    ///< n+1: particle k's entries are [off[k], off[k+1])
+  Span<Index> load;   ///< the entries
 };
 
 struct BondView {

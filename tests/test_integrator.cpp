@@ -178,12 +178,12 @@ struct WidthResult {
 };
 
 /// A finish_step without geometry: each particle's load is mass * g + fext plus one pair
-/// row of its own (pair k of particle k: F, Ti), so that torques are kicked too.
+/// row of its own (pair k of particle k as first: F, Ti), so that torques are kicked too.
 struct FinishFixture {
   Index n = 0;
   std::vector<Vec3> pF, pTi, pTj, shear, tips;
   std::vector<unsigned char> touching;
-  std::vector<Index> pair_off, zeros, bad;
+  std::vector<Index> pair_off, loads, zeros, bad;
   std::vector<Index> none_index;
   K::PairView pairs() {
     K::PairView c;
@@ -194,9 +194,8 @@ struct FinishFixture {
   }
   K::IncidenceView incidence() {
     K::IncidenceView inc;
-    inc.pair_off = {pair_off.data(), n + 1};
-    inc.rev_off = {zeros.data(), n + 1};
-    inc.bond_off = {zeros.data(), n + 1};
+    inc.off = {pair_off.data(), n + 1};   // one entry each: pair k as first
+    inc.load = {loads.data(), n};
     return inc;
   }
   K::GeomView geometry() {
@@ -266,6 +265,7 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
         fx.pF.push_back(rv(1e-3)); fx.pTi.push_back(rv(1e-7)); fx.pTj.push_back(Vec3{});
         fx.shear.push_back(Vec3{}); fx.touching.push_back(1);
         fx.pair_off.push_back(k);
+        fx.loads.push_back(static_cast<std::uint32_t>(4 * k + K::kPairFirst));
       }
       fx.pair_off.push_back(n);
       fx.zeros.assign(n + 1, 0);

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <random>
 #include <set>
 #include <utility>
@@ -266,5 +267,73 @@ TEST_CASE("geometry candidates: a plane and a roller moving onto resting particl
     fresh.particles.to_host();
     CHECK(fresh.particles.v[0].z > 0);
     CHECK(fresh.particles.v[1].z > 0);
+  }
+}
+
+// The gather's order (kernels::gather_particle, IncidenceView): each particle sums its
+// pairs as first, then as second (both in pair order), then its bonds (in bond order),
+// taking F and Ti where it is first, -F and Tj where it is second. build_load_list's
+// entries are checked one by one on a small case, and the gather's sums bit for bit
+// against those written out in that order.
+TEST_CASE("load list: pairs as first, as second, then bonds, in order; the gather sums them with their signs",
+          "[neighbors]") {
+  // 4 particles; pairs (i < j) 0:(0,1) 1:(0,2) 2:(1,3) 3:(2,3); bonds 0:(1,0) 1:(2,3)
+  const Index n = 4;
+  const std::vector<Index> pair_off{0, 2, 3, 4, 4};
+  const std::vector<int> pair_i{0, 0, 1, 2}, pair_j{1, 2, 3, 3};
+  const std::vector<int> bond_i{1, 2}, bond_j{0, 3};
+  std::vector<Index> off, load;
+  build_load_list(n, pair_off, pair_j, 2, bond_i.data(), bond_j.data(), off, load);
+  const Index B = static_cast<Index>(sizeof(Vec3));
+  using K = kernels::LoadKind;
+  CHECK(off == std::vector<Index>{0, 3, 6, 9, 12});
+  CHECK(load == std::vector<Index>{0 * B + K::kPairFirst, 1 * B + K::kPairFirst, 0 * B + K::kBondSecond,
+                                   2 * B + K::kPairFirst, 0 * B + K::kPairSecond, 0 * B + K::kBondFirst,
+                                   3 * B + K::kPairFirst, 1 * B + K::kPairSecond, 1 * B + K::kBondFirst,
+                                   2 * B + K::kPairSecond, 3 * B + K::kPairSecond, 1 * B + K::kBondSecond});
+
+  // loads with distinct values, summed by the gather and in the order written out
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  auto rv = [&]() { return Vec3{u(rng), u(rng), u(rng)}; };
+  std::vector<Vec3> pF(4), pTi(4), pTj(4), bF(2), bTi(2), bTj(2);
+  for (Index e = 0; e < 4; ++e) { pF[e] = rv(); pTi[e] = rv(); pTj[e] = rv(); }
+  for (Index m = 0; m < 2; ++m) { bF[m] = 1e3 * rv(); bTi[m] = 1e3 * rv(); bTj[m] = 1e3 * rv(); }
+  ParticleStore P;
+  for (Index k = 0; k < n; ++k) {
+    ParticleSpec s;
+    s.position = Vec3{double(k), 0, 0};
+    s.radius = 0.5;
+    s.density = 1000.0 * (1 + k);
+    s.external_force = rv();
+    P.add(s);
+  }
+  kernels::PairView c;
+  c.n = 4;
+  c.F = {pF.data(), 4}; c.Ti = {pTi.data(), 4}; c.Tj = {pTj.data(), 4};
+  kernels::BondView b;
+  b.n = 2;
+  b.F = {bF.data(), 2}; b.Ti = {bTi.data(), 2}; b.Tj = {bTj.data(), 2};
+  kernels::IncidenceView inc;
+  inc.off = {off.data(), n + 1};
+  inc.load = {load.data(), static_cast<Index>(load.size())};
+  const Vec3 g{0.1, -0.2, -9.81};
+  P.to_device();
+  const kernels::ParticleView pv = P.view();
+  for (Index k = 0; k < n; ++k) {
+    Vec3 Fw = P.mass[k] * g + P.fext[k], Tw{0, 0, 0};
+    for (Index e = 0; e < 4; ++e)
+      if (pair_i[e] == k) { Fw += pF[e]; Tw += pTi[e]; }
+    for (Index e = 0; e < 4; ++e)
+      if (pair_j[e] == k) { Fw -= pF[e]; Tw += pTj[e]; }
+    for (Index m = 0; m < 2; ++m) {
+      if (bond_i[m] == k) { Fw += bF[m]; Tw += bTi[m]; }
+      if (bond_j[m] == k) { Fw -= bF[m]; Tw += bTj[m]; }
+    }
+    Vec3 Fg, Tg;
+    kernels::gather_particle(pv, kernels::load_arrays(c, b), inc, g, k, Fg, Tg);
+    INFO("particle " << k);
+    CHECK(std::memcmp(&Fg, &Fw, sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(&Tg, &Tw, sizeof(Vec3)) == 0);
   }
 }
