@@ -133,26 +133,25 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
     const double rbi = P.radius[i] + P.hl[i] + extra;
     const int wi = P.world[i];
     const kernels::Segment si = kernels::capsule_segment(xi, rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
+    // the three cells of a row along x are consecutive cells: one run of members each
+    const long x0 = std::max(cx - 1, 0L), x1 = std::min(cx + 1, dims[0] - 1);
     for (long dz = -1; dz <= 1; ++dz) {
       const long z = cz + dz; if (z < 0 || z >= dims[2]) continue;
       for (long dy = -1; dy <= 1; ++dy) {
         const long y = cy + dy; if (y < 0 || y >= dims[1]) continue;
-        for (long dx = -1; dx <= 1; ++dx) {
-          const long x = cx + dx; if (x < 0 || x >= dims[0]) continue;
-          const long cc = (z * dims[1] + y) * dims[0] + x;
-          for (Index m = start[cc]; m < start[cc + 1]; ++m) {
-            const int j = members[m];
-            if (j <= i || P.world[j] != wi) continue;
-            const double rc = rbi + P.radius[j] + P.hl[j];
-            if (norm2(P.x[j] - xi) >= rc * rc) continue;
-            if (P.hl[i] > 0 || P.hl[j] > 0) {
-              const kernels::Segment sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
-              const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
-              if (-g.overlap >= extra) continue;
-            }
-            if (excluded.has(i, j)) continue;
-            emit(j);
+        const long row = (z * dims[1] + y) * dims[0];
+        for (Index m = start[row + x0]; m < start[row + x1 + 1]; ++m) {
+          const int j = members[m];
+          if (j <= i || P.world[j] != wi) continue;
+          const double rc = rbi + P.radius[j] + P.hl[j];
+          if (norm2(P.x[j] - xi) >= rc * rc) continue;
+          if (P.hl[i] > 0 || P.hl[j] > 0) {
+            const kernels::Segment sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
+            const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
+            if (-g.overlap >= extra) continue;
           }
+          if (excluded.has(i, j)) continue;
+          emit(j);
         }
       }
     }
