@@ -87,6 +87,14 @@ template <class R> CULM_INLINE QuatT<R> operator*(QuatT<R> a, QuatT<R> b) {
           a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
           a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
 }
+/// (0, v) q: the product with a pure quaternion, without the terms of its zero real part
+/// (the same operations as the full product otherwise, in the same order).
+template <class R> CULM_INLINE QuatT<R> pure_times(Vec3T<R> v, QuatT<R> b) {
+  return {-(v.x * b.x) - v.y * b.y - v.z * b.z,
+          v.x * b.w + v.y * b.z - v.z * b.y,
+          -(v.x * b.z) + v.y * b.w + v.z * b.x,
+          v.x * b.y - v.y * b.x + v.z * b.w};
+}
 /// c ? a : b, lane by lane for packs.
 template <class M, class R> CULM_INLINE QuatT<R> select(M c, QuatT<R> a, QuatT<R> b) {
   return {select(c, a.w, b.w), select(c, a.x, b.x), select(c, a.y, b.y), select(c, a.z, b.z)};

@@ -36,7 +36,7 @@ CULM_INLINE Vec3T<R> omega_from_angmom(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_iner
 /// O(h^2 |w|^2), which normalized_near_unit corrects without a root).
 template <class R>
 CULM_INLINE QuatT<R> advance_quat(QuatT<R> q, Vec3T<R> w, math::Scalar<R> h) {
-  const QuatT<R> wq = QuatT<R>{R(0.0), w.x, w.y, w.z} * q;
+  const QuatT<R> wq = pure_times(w, q);
   return math::normalized_near_unit(QuatT<R>{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
 }
 
