@@ -275,7 +275,7 @@ TEST_CASE("geometry candidates: a plane and a roller moving onto resting particl
 // taking F and Ti where it is first, -F and Tj where it is second. build_load_list's
 // entries are checked one by one on a small case, and the gather's sums bit for bit
 // against those written out in that order.
-TEST_CASE("load list: pairs as first, as second, then bonds, in order; the gather sums them with their signs",
+TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the gather sums them with their signs",
           "[neighbors]") {
   // 4 particles; pairs (i < j) 0:(0,1) 1:(0,2) 2:(1,3) 3:(2,3); bonds 0:(1,0) 1:(2,3)
   const Index n = 4;
