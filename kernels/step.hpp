@@ -580,13 +580,12 @@ enum class Finish {
 /// lanes. worst: 1 + the largest index whose state is not finite or too fast; m: the
 /// largest squared displacement of the fused start.
 template <class Law, int W>
-CULM_INLINE void finish_batch(const ParticleView& p, const PairView& c, const BondView& b,
-                              const IncidenceView& inc, const GeomView& gv, const TableView& tab, Vec3 gravity,
+CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc,
+                              const GeomView& gv, const TableView& tab, Vec3 gravity,
                               double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref, Index k0,
                               Index blk, Index& worst, double& m) {
   using namespace math;
   Vec3 Fs[W], Ts[W];
-  const LoadArrays la = load_arrays(c, b);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     gather_particle(p, la, inc, gravity, k, Fs[l], Ts[l]);
@@ -622,10 +621,11 @@ CULM_INLINE void finish_block(const ParticleView& p, const PairView& c, const Bo
   const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
   Index worst = 0;
   Index k = blk * kSensorBlock;
+  const LoadArrays la = load_arrays(c, b);
   for (; k + W <= iend; k += W)
-    finish_batch<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+    finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
   for (; k < iend; ++k)
-    finish_batch<Law, 1>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+    finish_batch<Law, 1>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
   if (worst > 0) {
     bad(blk) = worst;
     m = std::numeric_limits<double>::infinity();
