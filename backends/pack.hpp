@@ -9,6 +9,7 @@
 /// the default x86-64 target, which has none).
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <type_traits>
 #include <utility>
 
@@ -184,6 +185,27 @@ CULM_INLINE auto from_lanes(F&& f) {
 template <int W> struct RealOf { using type = Pack<W>; };
 template <> struct RealOf<1> { using type = double; };
 template <int W> using Real = typename RealOf<W>::type;
+
+/// W consecutive doubles at p in the lanes of a pack (one vector load), and a pack's lanes
+/// stored to W consecutive doubles (one vector store).
+template <int W>
+CULM_INLINE Real<W> load_run(const double* p) {
+  if constexpr (W == 1) return *p;
+#if CULM_HAVE_PACK
+  else {
+    typename Pack<W>::V v;
+    std::memcpy(&v, p, sizeof v);
+    return Pack<W>(v);
+  }
+#endif
+}
+template <int W>
+CULM_INLINE void store_run(double* p, const Real<W>& a) {
+  if constexpr (W == 1) *p = a;
+#if CULM_HAVE_PACK
+  else std::memcpy(p, &a.v, sizeof a.v);
+#endif
+}
 
 /// c ? a : b for scalars (both are evaluated, as for packs).
 CULM_INLINE double select(bool c, double a, double b) { return c ? a : b; }

@@ -137,7 +137,7 @@ void peak_utilisation(Simulation& sim, std::vector<BondUtilisation>& peak) {
     if (sim.bonds.status[k] == kernels::kBondBrokenShear) { u.shear = std::max(u.shear, 1.0); continue; }
     const kernels::BondParams& p = sim.bonds.params_of(k);
     double sigma = 0, tau = 0;
-    kernels::BondV2Law::stresses(p, sim.bonds.state[k], sigma, tau);
+    kernels::BondV2Law::stresses(p, sim.bonds.state_of(k), sigma, tau);
     u.tension = std::max(u.tension, sigma / p.sigma_max);
     u.shear = std::max(u.shear, tau / p.tau_max);
   }

@@ -76,13 +76,16 @@ std::size_t ParticleStore::bytes() const {
 }
 
 void BondStore::grow(Index cap) {
-  auto keep = [cap](auto& a) {
+  auto keep = [](auto& a, Index size) {
     auto vec = a.to_vector();
-    vec.resize(static_cast<std::size_t>(cap));
+    vec.resize(static_cast<std::size_t>(size));
     a.assign(vec);
   };
-  keep(i); keep(j); keep(type); keep(anchor_i); keep(anchor_j); keep(param); keep(state);
-  keep(status); keep(F); keep(Ti); keep(Tj);
+  for (auto* a : {&i, &j, &type, &param}) keep(*a, cap);
+  keep(anchor_i, cap); keep(anchor_j, cap); keep(status, cap);
+  // blocks, zero-filled (the padding slots past the last bond included)
+  const Index blocks = kernels::bond_blocks(cap);
+  keep(state, blocks); keep(F, blocks); keep(Ti, blocks); keep(Tj, blocks);
   cap_ = cap;
 }
 
@@ -98,9 +101,9 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
     sets_.push_back(p);
   }
   param[k] = it->second;
-  state[k] = kernels::BondState{};
+  set_state(k, kernels::BondState{});
   status[k] = kernels::kBondIntact;
-  F[k] = Vec3{}; Ti[k] = Vec3{}; Tj[k] = Vec3{};
+  set_loads(k, Vec3{}, Vec3{}, Vec3{});
   return k;
 }
 
@@ -134,8 +137,10 @@ kernels::BondView BondStore::view() {
   auto cut = [this](auto s) { s.n = n_; return s; };
   b.i = cut(i.span()); b.j = cut(j.span()); b.type = cut(type.span());
   b.anchor_i = cut(anchor_i.span()); b.anchor_j = cut(anchor_j.span());
-  b.param = cut(param.span()); b.sets = param_sets.span(); b.state = cut(state.span()); b.status = cut(status.span());
-  b.F = cut(F.span()); b.Ti = cut(Ti.span()); b.Tj = cut(Tj.span());
+  b.param = cut(param.span()); b.sets = param_sets.span(); b.status = cut(status.span());
+  auto blocks = [this](auto s) { s.n = kernels::bond_blocks(n_); return s; };
+  b.state = blocks(state.span());
+  b.F = blocks(F.span()); b.Ti = blocks(Ti.span()); b.Tj = blocks(Tj.span());
   b.sqrt_mstar = sqrt_mstar.span(); b.sqrt_istar = sqrt_istar.span();
   return b;
 }

@@ -329,8 +329,8 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
     for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = kBytes * e + kernels::kPairFirst;
   for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = kBytes * e + kernels::kPairSecond;
   for (Index m = 0; m < nbonds; ++m) {
-    load[fill[bond_i[m]]++] = kBytes * m + kernels::kBondFirst;
-    load[fill[bond_j[m]]++] = kBytes * m + kernels::kBondSecond;
+    load[fill[bond_i[m]]++] = kernels::bond_vec3_offset(m) + kernels::kBondFirst;
+    load[fill[bond_j[m]]++] = kernels::bond_vec3_offset(m) + kernels::kBondSecond;
   }
 }
 

@@ -403,13 +403,18 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
       bp.sqrt_ktw = lanes([&](int l) { return set(l).sqrt_ktw; });
     }
   }
-  BondStateT<R> s;
-  s.fn = lanes([&](int l) { return b.state(k[l]).fn; });
-  s.mn = lanes([&](int l) { return b.state(k[l]).mn; });
-  s.ft = {lanes([&](int l) { return b.state(k[l]).ft.x; }), lanes([&](int l) { return b.state(k[l]).ft.y; }),
-          lanes([&](int l) { return b.state(k[l]).ft.z; })};
-  s.mt = {lanes([&](int l) { return b.state(k[l]).mt.x; }), lanes([&](int l) { return b.state(k[l]).mt.y; }),
-          lanes([&](int l) { return b.state(k[l]).mt.z; })};
+  // the batch's state and loads: W consecutive slots of one block (BondView), read and
+  // written whole
+  const Index k0 = batch * W, slot = k0 % kBondBlock;
+  BondStateBlock& sb = b.state(k0 / kBondBlock);
+  const auto run3 = [&](const Vec3Block& a) {
+    return V{load_run<W>(a.x + slot), load_run<W>(a.y + slot), load_run<W>(a.z + slot)};
+  };
+  const auto put3 = [&](Vec3Block& a, const V& v) {
+    store_run<W>(a.x + slot, v.x); store_run<W>(a.y + slot, v.y); store_run<W>(a.z + slot, v.z);
+  };
+  const BondStateT<R> before{load_run<W>(sb.fn + slot), load_run<W>(sb.mn + slot), run3(sb.ft), run3(sb.mt)};
+  BondStateT<R> s = before;
   const R si_anchor = lanes([&](int l) { return b.anchor_i(k[l]); });
   const R sj_anchor = lanes([&](int l) { return b.anchor_j(k[l]); });
   R sm = 0.0, sI = 0.0;
@@ -428,20 +433,24 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
                               gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
                               opt.damping, sm, sI, out);
-  for (int l = 0; l < W; ++l) {
-    if (!(live >> l & 1)) continue;
-    const Index m = k[l];
-    if (lane(st.tension, l) || lane(st.shear, l)) {
-      b.status(m) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
-      b.F(m) = Vec3{0, 0, 0}; b.Ti(m) = Vec3{0, 0, 0}; b.Tj(m) = Vec3{0, 0, 0};
+  // lanes that update: intact before and after this step; the others keep their state,
+  // and their loads are zero (a bond broken now, or before)
+  const auto failed = st.tension | st.shear;
+  const auto ok = (lanes([&](int l) { return (live >> l & 1) ? 1.0 : 0.0; }) != R(0.0)) & !failed;
+  store_run<W>(sb.fn + slot, select(ok, s.fn, before.fn));
+  store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
+  put3(sb.ft, select(ok, s.ft, before.ft));
+  put3(sb.mt, select(ok, s.mt, before.mt));
+  const Index blk = k0 / kBondBlock;
+  put3(b.F(blk), select(ok, out.force_i, V{}));
+  put3(b.Ti(blk), select(ok, out.torque_i, V{}));
+  put3(b.Tj(blk), select(ok, out.torque_j, V{}));
+  if (any(failed)) {
+    for (int l = 0; l < W; ++l) {
+      if (!(live >> l & 1) || !(lane(st.tension, l) || lane(st.shear, l))) continue;
+      b.status(k[l]) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
       broke = 1;
-      continue;
     }
-    BondState& t = b.state(m);
-    t.fn = lane(s.fn, l); t.mn = lane(s.mn, l);
-    t.ft = lane_of<W>(s.ft, l); t.mt = lane_of<W>(s.mt, l);
-    b.F(m) = lane_of<W>(out.force_i, l); b.Ti(m) = lane_of<W>(out.torque_i, l);
-    b.Tj(m) = lane_of<W>(out.torque_j, l);
   }
 }
 
@@ -471,16 +480,24 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
 /// The arrays a load entry of each kind reads (LoadKind: force and torque) and the sign of
 /// its force.
 struct LoadArrays {
-  const Vec3* F[4];
-  const Vec3* T[4];
+  const char* F[4];
+  const char* T[4];
+  Index stride[4];   ///< bytes from a component to the next: a pair's Vec3, a bond's Vec3Block
   double sign[2];
 };
 CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
-  return {{c.F.ptr, c.F.ptr, b.F.ptr, b.F.ptr}, {c.Ti.ptr, c.Tj.ptr, b.Ti.ptr, b.Tj.ptr}, {1.0, -1.0}};
+  const auto bytes = [](const auto* p) { return reinterpret_cast<const char*>(p); };
+  constexpr Index kPair = sizeof(double), kBond = kBondBlock * sizeof(double);
+  return {{bytes(c.F.ptr), bytes(c.F.ptr), bytes(b.F.ptr), bytes(b.F.ptr)},
+          {bytes(c.Ti.ptr), bytes(c.Tj.ptr), bytes(b.Ti.ptr), bytes(b.Tj.ptr)},
+          {kPair, kPair, kBond, kBond},
+          {1.0, -1.0}};
 }
-/// The Vec3 `bytes` bytes into the array at base (an IncidenceView entry's offset).
-CULM_INLINE const Vec3& vec3_at(const Vec3* base, Index bytes) {
-  return *reinterpret_cast<const Vec3*>(reinterpret_cast<const char*>(base) + bytes);
+/// The vector whose x component is at p and whose components are `stride` bytes apart
+/// (an IncidenceView entry's element).
+CULM_INLINE Vec3 vec3_at(const char* p, Index stride) {
+  const auto at = [](const char* q) { return *reinterpret_cast<const double*>(q); };
+  return {at(p), at(p + stride), at(p + 2 * stride)};
 }
 
 /// Step 5b: particle k's gathered load: gravity and its external force, then its pairs (as
@@ -496,9 +513,9 @@ CULM_INLINE void gather_particle(const ParticleView& p, const LoadArrays& la, co
   for (Index e = inc.off(k); e < inc.off(k + 1); ++e) {
     const Index entry = inc.load(e);
     const int kind = static_cast<int>(entry & 3);
-    const Index at = entry & ~Index{7};
-    F += la.sign[kind & 1] * vec3_at(la.F[kind], at);
-    T += vec3_at(la.T[kind], at);
+    const Index at = entry & ~Index{7}, stride = la.stride[kind];
+    F += la.sign[kind & 1] * vec3_at(la.F[kind] + at, stride);
+    T += vec3_at(la.T[kind] + at, stride);
   }
   Fout = F;
   Tout = T;

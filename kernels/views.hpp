@@ -42,13 +42,40 @@ enum LoadKind : int { kPairFirst = 0, kPairSecond = 1, kBondFirst = 2, kBondSeco
 /// Each particle's loads in the fixed order it gathers them (CSR): its pairs as first, its
 /// pairs as second (both in pair order), then its bonds (in bond order). One list, so that
 /// the gather runs one loop per particle instead of one per kind (with a few loads of each
-/// kind the loops' exits, mispredicted, were what the gather cost). An entry is
-/// 24 m + kind: the byte offset of element m (pair or bond) of an array of Vec3 and, in its
-/// low bits, its LoadKind (built by culm::build_load_list).
+/// kind the loops' exits, mispredicted, were what the gather cost). An entry is the byte
+/// offset of element m's x component and, in its low bits, its LoadKind: 24 m in an array of
+/// Vec3 for a pair, bond_vec3_offset(m) in an array of Vec3Block for a bond (built by
+/// culm::build_load_list).
 struct IncidenceView {
   Span<Index> off;    ///< n+1: particle k's entries are [off[k], off[k+1])
   Span<Index> load;   ///< the entries
 };
+
+/// Bonds keep their state and loads in blocks of kBondBlock (an array of structures of
+/// arrays): each field of a block's bonds side by side, so that a batch of lanes loads and
+/// stores a field whole instead of lane by lane. Bond k is slot k % kBondBlock of block
+/// k / kBondBlock; a batch of W lanes (W divides kBondBlock, the widest pack) lies in one
+/// block. The last block's slots past the bonds are padding, never read as a bond.
+constexpr Index kBondBlock = 8;
+CULM_INLINE Index bond_blocks(Index n) { return (n + kBondBlock - 1) / kBondBlock; }
+/// kBondBlock vectors, component by component.
+struct Vec3Block {
+  double x[kBondBlock], y[kBondBlock], z[kBondBlock];
+  CULM_INLINE Vec3 get(Index s) const { return {x[s], y[s], z[s]}; }
+  CULM_INLINE void set(Index s, Vec3 v) { x[s] = v.x; y[s] = v.y; z[s] = v.z; }
+};
+/// kBondBlock bonds' BondState.
+struct BondStateBlock {
+  double fn[kBondBlock], mn[kBondBlock];
+  Vec3Block ft, mt;
+  CULM_INLINE BondState get(Index s) const { return {fn[s], mn[s], ft.get(s), mt.get(s)}; }
+  CULM_INLINE void set(Index s, const BondState& b) { fn[s] = b.fn; mn[s] = b.mn; ft.set(s, b.ft); mt.set(s, b.mt); }
+};
+/// Byte offset of bond k's x component in an array of Vec3Block (its y and z follow at
+/// kBondBlock and 2 kBondBlock doubles: the gather's stride for bonds).
+CULM_INLINE Index bond_vec3_offset(Index k) {
+  return (k / kBondBlock) * static_cast<Index>(sizeof(Vec3Block)) + (k % kBondBlock) * static_cast<Index>(sizeof(double));
+}
 
 struct BondView {
   Index n = 0;
@@ -56,10 +83,14 @@ struct BondView {
   Span<double> anchor_i, anchor_j;   ///< axial offsets of the anchors (m along body z)
   Span<int> param;            ///< index of each bond's parameter set
   Span<BondParams> sets;      ///< the distinct parameter sets
-  Span<BondState> state;
+  Span<BondStateBlock> state;   ///< bond_blocks(n) blocks
   Span<unsigned char> status;
-  Span<Vec3> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres
+  Span<Vec3Block> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (blocks)
   Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
+  CULM_INLINE BondState state_of(Index k) const { return state(k / kBondBlock).get(k % kBondBlock); }
+  CULM_INLINE Vec3 force_of(Index k) const { return F(k / kBondBlock).get(k % kBondBlock); }
+  CULM_INLINE Vec3 torque_i_of(Index k) const { return Ti(k / kBondBlock).get(k % kBondBlock); }
+  CULM_INLINE Vec3 torque_j_of(Index k) const { return Tj(k / kBondBlock).get(k % kBondBlock); }
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.

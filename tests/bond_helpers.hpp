@@ -92,7 +92,7 @@ inline double elastic_energy(Simulation& sim) {
   sim.bonds.to_host();
   double e = 0;
   for (culm::Index k = 0; k < sim.bonds.size(); ++k)
-    if (sim.bonds.status[k] == culm::kernels::kBondIntact) e += bond_energy(sim.bonds.params_of(k), sim.bonds.state[k]);
+    if (sim.bonds.status[k] == culm::kernels::kBondIntact) e += bond_energy(sim.bonds.params_of(k), sim.bonds.state_of(k));
   return e;
 }
 

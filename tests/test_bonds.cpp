@@ -146,7 +146,7 @@ TEST_CASE("bond stiffness of each channel: S_n A, S_t A, S_t J, S_n I (Eqs. 1-7)
         Vec3 pi, pj;
         anchor_points(sim, pi, pj);
         CHECK(rel(norm(pj - pi) - l0, d) < 1e-9);
-        const double k = sim.bonds.state[0].fn / d;
+        const double k = sim.bonds.state_of(0).fn / d;
         CHECK(rel(k, Sn * e.A) < 1e-9);
         const double kp = dot(sim.particles.f[0], n) / d;  // force on i from the particle loads
         CHECK(rel(kp, Sn * e.A) < 1e-9);
@@ -159,7 +159,7 @@ TEST_CASE("bond stiffness of each channel: S_n A, S_t A, S_t J, S_n I (Eqs. 1-7)
         const double u = 1e-5 * l0 / (nsteps * dt), d = nsteps * u * dt;
         run(u * t, Vec3{}, sim);
         CHECK(rel(dot(sim.particles.x[1] - c.xj, t), d) < 1e-7);
-        const double k = dot(sim.bonds.state[0].ft, t) / d;
+        const double k = dot(sim.bonds.state_of(0).ft, t) / d;
         CHECK(rel(k, St * e.A) < 1e-9);
         CHECK(rel(dot(sim.particles.f[0], t) / d, St * e.A) < 1e-9);
         std::printf("[bond stiffness] %s shear S_t A: rel err %.2e\n", c.name, rel(k, St * e.A));
@@ -173,7 +173,7 @@ TEST_CASE("bond stiffness of each channel: S_n A, S_t A, S_t J, S_n I (Eqs. 1-7)
         const Quat q1 = sim.particles.q[1];
         const double ang = quat_angle(q1 * Quat{q0.w, -q0.x, -q0.y, -q0.z});
         CHECK(rel(ang, theta) < 1e-9);
-        const double k = sim.bonds.state[0].mn / theta;
+        const double k = sim.bonds.state_of(0).mn / theta;
         CHECK(rel(k, St * e.J) < 1e-9);
         // the whole torque on i is the twisting moment (no force: the bond point is on the axis of twist)
         CHECK(rel(dot(sim.particles.t[0], n) / theta, St * e.J) < 1e-9);
@@ -187,15 +187,15 @@ TEST_CASE("bond stiffness of each channel: S_n A, S_t A, S_t J, S_n I (Eqs. 1-7)
         const Quat q0 = culm::math::from_two_vectors(Vec3{0, 0, 1}, c.axis);
         const double ang = quat_angle(sim.particles.q[1] * Quat{q0.w, -q0.x, -q0.y, -q0.z});
         CHECK(rel(ang, theta) < 1e-9);
-        const double k = dot(sim.bonds.state[0].mt, t) / theta;
+        const double k = dot(sim.bonds.state_of(0).mt, t) / theta;
         CHECK(rel(k, Sn * e.I) < 1e-9);
-        CHECK(norm(sim.bonds.state[0].mt - dot(sim.bonds.state[0].mt, t) * t) < 1e-9 * Sn * e.I * theta);
+        CHECK(norm(sim.bonds.state_of(0).mt - dot(sim.bonds.state_of(0).mt, t) * t) < 1e-9 * Sn * e.I * theta);
         if (c.li == 0) {
           // spheres: the bond point c sits in the gap at r_i / (r_i + r_j) of the centre
           // distance (SPEC 3.4), so j's rotation about its centre slides c by theta |c - x_j|
           // = theta r_j (1 + gap): shear force S_t A theta |c - x_j| along -(t x n) on i
           const double arm = c.rj * (1 + kGapFrac);
-          CHECK(rel(dot(sim.bonds.state[0].ft, cross(t, n)), -St * e.A * arm * theta) < 1e-9);
+          CHECK(rel(dot(sim.bonds.state_of(0).ft, cross(t, n)), -St * e.A * arm * theta) < 1e-9);
         }
         std::printf("[bond stiffness] %s bending S_n I: rel err %.2e\n", c.name, rel(k, Sn * e.I));
       }
@@ -269,7 +269,7 @@ TEST_CASE("tensile ramp breaks the bond at sigma_max (Eq. 8), within one step's 
     sim.step();
     sim.bonds.to_host();
     if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
-    last = sim.bonds.state[0].fn / e.A;
+    last = sim.bonds.state_of(0).fn / e.A;
     used = culm::bond_utilisation(sim).at("m0-m0").tension;
   }
   REQUIRE(broke > 0);
@@ -292,7 +292,7 @@ TEST_CASE("tensile ramp breaks the bond at sigma_max (Eq. 8), within one step's 
   sim.bonds.to_host();
   CHECK(sim.bonds.status[0] == K::kBondBrokenTension);
   CHECK(norm(sim.particles.f[0]) == 0.0);
-  CHECK(norm(sim.bonds.F[0]) == 0.0);
+  CHECK(norm(sim.bonds.force_of(0)) == 0.0);
 }
 
 TEST_CASE("compression to 2 sigma_max does not break a bond (Eq. 8: -F_n/A is the tensile stress), F_n to 1e-6", "[bonds]") {
@@ -311,7 +311,7 @@ TEST_CASE("compression to 2 sigma_max does not break a bond (Eq. 8: -F_n/A is th
   for (int s = 0; s < steps; ++s) sim.step();
   sim.bonds.to_host();
   CHECK(sim.bonds.status[0] == K::kBondIntact);
-  CHECK(rel(-sim.bonds.state[0].fn / sim.bonds.params_of(0).A(), 2 * sigma_max) < 1e-6);
+  CHECK(rel(-sim.bonds.state_of(0).fn / sim.bonds.params_of(0).A(), 2 * sigma_max) < 1e-6);
   CHECK(sim.touching_pairs() == 0);
 }
 
@@ -334,7 +334,7 @@ TEST_CASE("shear ramp breaks the bond at tau_max (Eq. 9), within one step's incr
         sim.bonds.to_host();
         if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
         prev = last;
-        last = tau_of(sim.bonds.params_of(0), sim.bonds.state[0]);
+        last = tau_of(sim.bonds.params_of(0), sim.bonds.state_of(0));
       }
       REQUIRE(broke > 0);
       CHECK(sim.bonds.status[0] == K::kBondBrokenShear);
@@ -365,7 +365,7 @@ TEST_CASE("twist breaks the bond in shear at tau_max = |M_n| R_B / J (Eq. 9), at
     sim.step();
     sim.bonds.to_host();
     if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
-    last = std::fabs(sim.bonds.state[0].mn) * e.RB / e.J;
+    last = std::fabs(sim.bonds.state_of(0).mn) * e.RB / e.J;
   }
   CHECK(sim.bonds.status[0] == K::kBondBrokenShear);
   CHECK(broke == 701);
@@ -396,8 +396,8 @@ TEST_CASE("bending plus tension break together: sigma = F_n/A + |M_t| R_B / I (E
     sim.step();
     sim.bonds.to_host();
     if (sim.bonds.status[0] != K::kBondIntact) { broke = s; break; }
-    s_n = sim.bonds.state[0].fn / e.A;
-    s_b = norm(sim.bonds.state[0].mt) * e.RB / e.I;
+    s_n = sim.bonds.state_of(0).fn / e.A;
+    s_b = norm(sim.bonds.state_of(0).mt) * e.RB / e.I;
   }
   CHECK(sim.bonds.status[0] == K::kBondBrokenTension);
   CHECK(broke == 601);
@@ -440,14 +440,14 @@ RotationResult rotate_pair(Simulation& sim, Vec3 axis, double angle, int steps) 
     sim.particles.to_device();
     sim.step();
     sim.bonds.to_host();
-    const K::BondState& b = sim.bonds.state[0];
-    r.maxF = std::max(r.maxF, norm(sim.bonds.F[0]));
+    const K::BondState b = sim.bonds.state_of(0);
+    r.maxF = std::max(r.maxF, norm(sim.bonds.force_of(0)));
     r.maxM = std::max(r.maxM, std::fabs(b.mn) + norm(b.mt));
   }
   Vec3 pi, pj;
   anchor_points(sim, pi, pj);
   r.n_end = unit(pj - pi);
-  r.state = sim.bonds.state[0];
+  r.state = sim.bonds.state_of(0);
   return r;
 }
 }  // namespace
@@ -502,7 +502,7 @@ TEST_CASE("objectivity: stored loads turn with a rigidly rotating pair (SPEC 3.3
   set_motion(sim, 1, Vec3{}, Vec3{});
   sim.step();
   sim.bonds.to_host();
-  const K::BondState s0 = sim.bonds.state[0];
+  const K::BondState s0 = sim.bonds.state_of(0);
   anchor_points(sim, pi, pj);
   const Vec3 n1 = unit(pj - pi);
   const Vec3 axis = unit(cross(n1, s0.ft));  // normal to the bond and to the shear force
@@ -637,8 +637,8 @@ TEST_CASE("no bond breaks while a stalk sample settles on two supports, at the c
         sim.bonds.to_host();
         for (Index k = 0; k < nb; ++k) {
           const auto& bp = sim.bonds.params_of(k);
-          worst = std::max({worst, sigma_of(bp, sim.bonds.state[k]) / bp.sigma_max,
-                            tau_of(bp, sim.bonds.state[k]) / bp.tau_max});
+          worst = std::max({worst, sigma_of(bp, sim.bonds.state_of(k)) / bp.sigma_max,
+                            tau_of(bp, sim.bonds.state_of(k)) / bp.tau_max});
         }
       }
     }
@@ -715,17 +715,17 @@ BondSnapshot snapshot(Simulation& sim) {
   B.to_host();
   BondSnapshot s;
   for (Index k = 0; k < B.size(); ++k) {
-    s.state.push_back(B.state[k]);
+    s.state.push_back(B.state_of(k));
     s.status.push_back(B.status[k]);
-    s.F.push_back(B.F[k]); s.Ti.push_back(B.Ti[k]); s.Tj.push_back(B.Tj[k]);
+    s.F.push_back(B.force_of(k)); s.Ti.push_back(B.torque_i_of(k)); s.Tj.push_back(B.torque_j_of(k));
   }
   return s;
 }
 void restore(Simulation& sim, const BondSnapshot& s) {
   auto& B = sim.bonds;
   for (Index k = 0; k < B.size(); ++k) {
-    B.state[k] = s.state[k]; B.status[k] = s.status[k];
-    B.F[k] = s.F[k]; B.Ti[k] = s.Ti[k]; B.Tj[k] = s.Tj[k];
+    B.set_state(k, s.state[k]); B.status[k] = s.status[k];
+    B.set_loads(k, s.F[k], s.Ti[k], s.Tj[k]);
   }
   B.to_device();
 }

@@ -83,7 +83,7 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
     sim.bonds.count(intact, ten, sh);
     s.broken = ten + sh;
     sim.bonds.to_host();
-    for (Index k = 0; k < sim.bonds.size(); ++k) s.bond_fn.push_back(sim.bonds.state[k].fn);
+    for (Index k = 0; k < sim.bonds.size(); ++k) s.bond_fn.push_back(sim.bonds.state_of(k).fn);
   }
   sim.particles.to_host();
   const ParticleStore& P = sim.particles;

@@ -284,13 +284,16 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   const std::vector<int> bond_i{1, 2}, bond_j{0, 3};
   std::vector<Index> off, load;
   build_load_list(n, pair_off, pair_j, 2, bond_i.data(), bond_j.data(), off, load);
-  const Index B = static_cast<Index>(sizeof(Vec3));
+  // a pair's entry: its Vec3's byte offset; a bond's: its x's in the blocks (bond 1 is
+  // slot 1 of block 0, one double after bond 0; bond 9 is slot 1 of block 1)
+  const Index B = static_cast<Index>(sizeof(Vec3)), B1 = static_cast<Index>(sizeof(double));
+  CHECK(kernels::bond_vec3_offset(9) == static_cast<Index>(sizeof(kernels::Vec3Block)) + B1);
   using K = kernels::LoadKind;
   CHECK(off == std::vector<Index>{0, 3, 6, 9, 12});
-  CHECK(load == std::vector<Index>{0 * B + K::kPairFirst, 1 * B + K::kPairFirst, 0 * B + K::kBondSecond,
-                                   2 * B + K::kPairFirst, 0 * B + K::kPairSecond, 0 * B + K::kBondFirst,
-                                   3 * B + K::kPairFirst, 1 * B + K::kPairSecond, 1 * B + K::kBondFirst,
-                                   2 * B + K::kPairSecond, 3 * B + K::kPairSecond, 1 * B + K::kBondSecond});
+  CHECK(load == std::vector<Index>{0 * B + K::kPairFirst, 1 * B + K::kPairFirst, 0 * B1 + K::kBondSecond,
+                                   2 * B + K::kPairFirst, 0 * B + K::kPairSecond, 0 * B1 + K::kBondFirst,
+                                   3 * B + K::kPairFirst, 1 * B + K::kPairSecond, 1 * B1 + K::kBondFirst,
+                                   2 * B + K::kPairSecond, 3 * B + K::kPairSecond, 1 * B1 + K::kBondSecond});
 
   // loads with distinct values, summed by the gather and in the order written out
   std::mt19937 rng(7);
@@ -299,6 +302,8 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   std::vector<Vec3> pF(4), pTi(4), pTj(4), bF(2), bTi(2), bTj(2);
   for (Index e = 0; e < 4; ++e) { pF[e] = rv(); pTi[e] = rv(); pTj[e] = rv(); }
   for (Index m = 0; m < 2; ++m) { bF[m] = 1e3 * rv(); bTi[m] = 1e3 * rv(); bTj[m] = 1e3 * rv(); }
+  std::vector<kernels::Vec3Block> bFb(1), bTib(1), bTjb(1);   // the bonds' loads in their block
+  for (Index m = 0; m < 2; ++m) { bFb[0].set(m, bF[m]); bTib[0].set(m, bTi[m]); bTjb[0].set(m, bTj[m]); }
   ParticleStore P;
   for (Index k = 0; k < n; ++k) {
     ParticleSpec s;
@@ -313,7 +318,7 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   c.F = {pF.data(), 4}; c.Ti = {pTi.data(), 4}; c.Tj = {pTj.data(), 4};
   kernels::BondView b;
   b.n = 2;
-  b.F = {bF.data(), 2}; b.Ti = {bTi.data(), 2}; b.Tj = {bTj.data(), 2};
+  b.F = {bFb.data(), 1}; b.Ti = {bTib.data(), 1}; b.Tj = {bTjb.data(), 1};
   kernels::IncidenceView inc;
   inc.off = {off.data(), n + 1};
   inc.load = {load.data(), static_cast<Index>(load.size())};
