@@ -47,45 +47,70 @@ constexpr int kLanes = 2;
 /// Host kernels may also be compiled for AVX2 (4 lanes in 16 registers of 4 doubles, without
 /// FMA, so each lane's operations stay those of the scalar code) and take that path at run
 /// time where the CPU has it: on a build for the default x86-64 target with GCC, where no
-/// device runs the kernels. CULM_LANES=2 in the environment keeps the build's own (SSE2)
-/// path; tests choose each path with set_dispatch_lanes. (An 8-lane AVX-512 copy by the
-/// same target attribute ran the tube benchmark 1.41 -> 1.62 s, slower than AVX2: GCC's
-/// inlined callees build its packs lane by lane there with masked broadcasts. A build for
-/// the machine, CULM_NATIVE=ON, compiles everything for AVX-512 and runs 8 lanes well.)
+/// device runs the kernels. Where the CPU also has AVX-512 (F, VL, DQ), the bond kernel and
+/// the finish pass take a third copy: the same 4 lanes in ymm registers, but 32 of them
+/// instead of 16, so that the bond update and a batch's body state spill far less (the
+/// fused multiply-add stays off: -ffp-contract=off). The pair kernel stays on AVX2, where
+/// the copy with AVX-512 ran 4 % slower. CULM_LANES=2 in the environment keeps the build's
+/// own (SSE2) path, CULM_LANES=4 the AVX2 one without AVX-512; tests choose each path with
+/// set_dispatch_path. (An 8-lane AVX-512 copy by the same target attribute ran the tube
+/// benchmark 1.41 -> 1.62 s, slower than AVX2: GCC's inlined callees build its packs lane
+/// by lane there with masked broadcasts. A build for the machine, CULM_NATIVE=ON, compiles
+/// everything for AVX-512 and runs 8 lanes well.)
+enum class DispatchPath { Own = 0, Avx2 = 1, Avx2Wide = 2 };
 #if CULM_HAVE_PACK && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__AVX2__) && \
     !CULM_DEVICE_KERNELS
 #define CULM_HAVE_WIDE_DISPATCH 1
 #define CULM_TARGET_AVX2 __attribute__((target("avx2")))
+#define CULM_TARGET_AVX2_WIDE __attribute__((target("avx2,avx512f,avx512vl,avx512dq")))
 namespace detail {
-/// The widest path this CPU runs, capped by CULM_LANES.
-inline int best_dispatch_lanes() {
-  int best = __builtin_cpu_supports("avx2") ? 4 : kLanes;
+/// The best path this CPU runs, capped by CULM_LANES.
+inline DispatchPath best_dispatch_path() {
+  DispatchPath best = DispatchPath::Own;
+  if (__builtin_cpu_supports("avx2")) {
+    best = DispatchPath::Avx2;
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq"))
+      best = DispatchPath::Avx2Wide;
+  }
   if (const char* cap = std::getenv("CULM_LANES")) {
     const int c = std::atoi(cap);
-    if (c >= kLanes && c < best) best = kLanes;
+    if (c >= kLanes && c < 4) best = DispatchPath::Own;
+    else if (c == 4 && best == DispatchPath::Avx2Wide) best = DispatchPath::Avx2;
   }
   return best;
 }
-inline int& dispatch_lanes_slot() {
-  static int lanes = best_dispatch_lanes();
-  return lanes;
+inline DispatchPath& dispatch_path_slot() {
+  static DispatchPath path = best_dispatch_path();
+  return path;
 }
 }  // namespace detail
+/// The path the host kernels take.
+inline DispatchPath dispatch_path() { return detail::dispatch_path_slot(); }
 /// The lanes the host kernels run in: 4 (AVX2) or kLanes (the build's own).
-inline int dispatch_lanes() { return detail::dispatch_lanes_slot(); }
-/// Whether a kernel asked for W lanes takes its AVX2 copy (W is the build's own width and
+inline int dispatch_lanes() { return dispatch_path() == DispatchPath::Own ? kLanes : 4; }
+/// Whether a kernel asked for W lanes takes an AVX2 copy (W is the build's own width and
 /// the dispatch is at 4): the one test of the three kernels' dispatch blocks.
 template <int W> inline bool takes_avx2() { return W == kLanes && W < 4 && dispatch_lanes() == 4; }
-/// Caps the lanes the kernels run in at `lanes` (at most what the CPU and CULM_LANES allow)
-/// and returns the width now taken (for the tests, which compare every path).
+/// Whether the AVX2 copy is the one with AVX-512's 32 registers (the bond and finish kernels).
+inline bool takes_wide_registers() { return dispatch_path() == DispatchPath::Avx2Wide; }
+/// Sets the path the kernels take, at most what the CPU and CULM_LANES allow, and returns
+/// the path now taken (for the tests, which compare every path).
+inline DispatchPath set_dispatch_path(DispatchPath want) {
+  const DispatchPath best = detail::best_dispatch_path();
+  return detail::dispatch_path_slot() = static_cast<int>(want) < static_cast<int>(best) ? want : best;
+}
+/// Caps the lanes at `lanes`: 4 takes the best AVX2 copy, fewer the build's own path.
+/// Returns the width now taken.
 inline int set_dispatch_lanes(int lanes) {
-  const int best = detail::best_dispatch_lanes();
-  return detail::dispatch_lanes_slot() = lanes >= 4 && best >= 4 ? 4 : kLanes;
+  set_dispatch_path(lanes >= 4 ? DispatchPath::Avx2Wide : DispatchPath::Own);
+  return dispatch_lanes();
 }
 #else
 #define CULM_HAVE_WIDE_DISPATCH 0
+inline DispatchPath dispatch_path() { return DispatchPath::Own; }
 inline int dispatch_lanes() { return kLanes; }
 inline int set_dispatch_lanes(int) { return kLanes; }
+inline DispatchPath set_dispatch_path(DispatchPath) { return DispatchPath::Own; }
 #endif
 
 template <int W> struct Pack;
@@ -105,6 +130,12 @@ CULM_VECTOR_OF(4)
 CULM_VECTOR_OF(8)
 #undef CULM_VECTOR_OF
 
+/// The lanes of mask m's two halves or-ed together (W / 2 lanes).
+template <int W, std::size_t... L>
+CULM_INLINE typename VectorOf<W / 2>::M fold_halves(typename VectorOf<W>::M m, std::index_sequence<L...>) {
+  return __builtin_shufflevector(m, m, L...) | __builtin_shufflevector(m, m, (L + W / 2)...);
+}
+
 /// Lane mask of a comparison of packs: all bits set in a lane where it holds.
 template <int W>
 struct PackMask {
@@ -114,11 +145,11 @@ struct PackMask {
   CULM_INLINE friend PackMask operator&(PackMask a, PackMask b) { return {a.m & b.m}; }
   CULM_INLINE friend PackMask operator!(PackMask a) { return {~a.m}; }
   CULM_INLINE bool operator[](int l) const { return m[l] != 0; }
-  /// Whether the condition holds in any lane.
+  /// Whether the condition holds in any lane: the halves folded down to two lanes (a
+  /// 128-bit or per halving instead of one extraction per lane).
   CULM_INLINE friend bool any(PackMask a) {
-    long long r = 0;
-    for (int l = 0; l < W; ++l) r |= a.m[l];
-    return r != 0;
+    if constexpr (W > 2) return any(PackMask<W / 2>{fold_halves<W>(a.m, std::make_index_sequence<W / 2>{})});
+    else return (a.m[0] | a.m[1]) != 0;
   }
 };
 

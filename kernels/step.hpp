@@ -464,9 +464,14 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   int broke = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_avx2<W>()) {
-    backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
-      bond_batch<Law, 4>(p, b, dt, opt, batch, any);
-    }, backend::Max<int>(broke), 4, bal);
+    if (math::takes_wide_registers())
+      backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2_WIDE {
+        bond_batch<Law, 4>(p, b, dt, opt, batch, any);
+      }, backend::Max<int>(broke), 4, bal);
+    else
+      backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2 {
+        bond_batch<Law, 4>(p, b, dt, opt, batch, any);
+      }, backend::Max<int>(broke), 4, bal);
     return broke > 0;
   }
 #endif
@@ -667,9 +672,14 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_avx2<W>()) {
-    backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
-      finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
-    }, backend::Max<double>(maxd2), kSensorBlock, bal);
+    if (math::takes_wide_registers())
+      backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
+        finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+      }, backend::Max<double>(maxd2), kSensorBlock, bal);
+    else
+      backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
+        finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+      }, backend::Max<double>(maxd2), kSensorBlock, bal);
     return maxd2;
   }
 #endif
