@@ -9,3 +9,6 @@ endforeach()
 # the triad measures the bandwidth at 1 and 2 threads whatever culm's own backend is
 find_package(OpenMP REQUIRED)
 target_link_libraries(triad PRIVATE OpenMP::OpenMP_CXX)
+# the core probe runs one pinned thread per CPU
+find_package(Threads REQUIRED)
+target_link_libraries(cores PRIVATE Threads::Threads)

@@ -491,6 +491,28 @@ def w_triad():
                 CTX.notes.append(f"triad {mib} MiB at {nt} thread(s) failed (log {os.path.relpath(logfile, ROOT)})")
 
 
+CORES = []
+
+
+def w_cores(when):
+    """Arithmetic speed of each CPU, alone and all at once (bench/cores.cpp), at the start and
+    at the end of the run: on a virtual machine the CPUs need not be equal or independent, and
+    what they give changes over an hour."""
+    exe = os.path.join(os.path.dirname(triad_binary() or ""), "cores")
+    if not triad_binary() or not os.access(exe, os.X_OK):
+        if when == "start":
+            CTX.notes.append("bench/cores not built: no CPU speed figure (cmake --build build --target cores)")
+        return
+    logfile = os.path.join(CTX.logs, f"cores_{when}.log")
+    rc, _, _ = timed([exe, "--seconds", "0.2" if CTX.quick else "1"], logfile)
+    j = last_json(logfile) if rc == 0 else None
+    if not j:
+        CTX.notes.append(f"bench/cores failed at the {when} (log {os.path.relpath(logfile, ROOT)})")
+        return
+    CORES.append(dict(when=when, cpus=j["cpus"], alone=j["alone_gflops"], together=j["together_gflops"]))
+    log(f"  cores ({when}): alone {j['alone_gflops']} Gflop/s, together {j['together_gflops']}")
+
+
 # ---------------------------------------------------------------------------- report -----
 def fmt_rate(x):
     return f"{x:.3g}" if x else "-"
@@ -565,6 +587,17 @@ def report():
                 "", "| arrays | threads | GB/s |", "| --- | ---: | ---: |"]
         for t in TRIAD:
             out.append(f"| 3 x {t['mib']} MiB | {t['threads']} | {t['gbs']:.1f} |")
+    if CORES:
+        out += ["", "CPU arithmetic speed (bench/cores: independent multiply-adds in registers, one pinned thread "
+                "per CPU, alone and all at once). ceiling = the most 2 threads of a compute-bound loop can give "
+                "over 1 thread on the fastest CPU: the sum of the CPUs' speeds together over the fastest alone.",
+                "", "| when | CPU | alone Gflop/s | together Gflop/s |", "| --- | ---: | ---: | ---: |"]
+        for c in CORES:
+            for cpu, a, t in zip(c["cpus"], c["alone"], c["together"]):
+                out.append(f"| {c['when']} | {cpu} | {a:.2f} | {t:.2f} |")
+        for c in CORES:
+            if c["alone"] and max(c["alone"]) > 0:
+                out.append(f"| {c['when']} | ceiling | | {sum(c['together']) / max(c['alone']):.2f} x |")
     ph = [s for s in RESULTS if s.code == "culm" and s.ok() and s.phases]
     if ph:
         out += ["", "Where culm's time goes (--json phases, share of the time loop; median run): integrate = first "
@@ -665,12 +698,14 @@ def main():
     t0 = time.perf_counter()
     LOAD.append(os.getloadavg()[0])
     w_triad()
+    w_cores("start")
     for w in selected:
         try:
             RUNNERS[w](w)
         except Exception as e:  # a broken generator or deck is a culm-side failure
             CTX.failures.append(f"{w}: {type(e).__name__}: {e}")
             log(f"  {w}: ERROR {type(e).__name__}: {e}")
+    w_cores("end")
     text = report()
     os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
     with open(args.report, "w") as f:

@@ -39,7 +39,7 @@ BUILD_DIR=${BUILD_DIR:-build}
 if [ "$build" = 1 ]; then
     echo "== building culm (Release) in $BUILD_DIR"
     cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DCULM_NATIVE=$native >/dev/null
-    cmake --build "$BUILD_DIR" -j2 --target culm triad
+    cmake --build "$BUILD_DIR" -j2 --target culm triad cores
 fi
 CULM="$BUILD_DIR/cli/culm"
 [ -x "$CULM" ] || { echo "bench/run.sh: no culm binary at $CULM" >&2; exit 1; }
