@@ -49,14 +49,43 @@ template <int W>
 CULM_INLINE Vec3 lane_of(const math::Vec3T<math::Real<W>>& v, int l) {
   return {math::lane(v.x, l), math::lane(v.y, l), math::lane(v.z, l)};
 }
+/// Vectors k0..k0 + W - 1 of v in lanes, and back. Four consecutive vectors are 12
+/// consecutive doubles: three whole loads (stores) and shuffles between lanes instead of one
+/// load (store) per component.
 template <int W>
 CULM_INLINE math::Vec3T<math::Real<W>> load_lanes(Span<Vec3> v, Index k0) {
+#if CULM_HAVE_PACK
+  if constexpr (W == 4) {
+    const double* p = &v(k0).x;
+    const math::Real<4> a = math::load_run<4>(p), b = math::load_run<4>(p + 4), c = math::load_run<4>(p + 8);
+    // a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3
+    using P = math::Real<4>;
+    const auto ab_x = __builtin_shufflevector(a.v, b.v, 0, 3, 6, 6), ab_y = __builtin_shufflevector(a.v, b.v, 1, 4, 7, 7),
+               ab_z = __builtin_shufflevector(a.v, b.v, 2, 5, 5, 5);
+    return {P(__builtin_shufflevector(ab_x, c.v, 0, 1, 2, 5)), P(__builtin_shufflevector(ab_y, c.v, 0, 1, 2, 6)),
+            P(__builtin_shufflevector(ab_z, c.v, 0, 1, 4, 7))};
+  }
+#endif
   return {math::from_lanes<W>([&](int l) { return v(k0 + l).x; }),
           math::from_lanes<W>([&](int l) { return v(k0 + l).y; }),
           math::from_lanes<W>([&](int l) { return v(k0 + l).z; })};
 }
 template <int W>
 CULM_INLINE void store_lanes(Span<Vec3> v, Index k0, const math::Vec3T<math::Real<W>>& a) {
+#if CULM_HAVE_PACK
+  if constexpr (W == 4) {
+    double* p = &v(k0).x;
+    // x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3
+    using P = math::Real<4>;
+    const auto xy = __builtin_shufflevector(a.x.v, a.y.v, 0, 4, 1, 5);   // x0 y0 x1 y1
+    const auto yz = __builtin_shufflevector(a.y.v, a.z.v, 1, 5, 2, 6);   // y1 z1 y2 z2
+    const auto xy3 = __builtin_shufflevector(a.x.v, a.y.v, 3, 7, 3, 7);  // x3 y3 x3 y3
+    math::store_run<4>(p, P(__builtin_shufflevector(xy, a.z.v, 0, 1, 4, 2)));
+    math::store_run<4>(p + 4, P(__builtin_shufflevector(yz, a.x.v, 0, 1, 6, 2)));
+    math::store_run<4>(p + 8, P(__builtin_shufflevector(xy3, a.z.v, 6, 0, 1, 7)));
+    return;
+  }
+#endif
   for (int l = 0; l < W; ++l) {
     Vec3& o = v(k0 + l);
     o.x = math::lane(a.x, l); o.y = math::lane(a.y, l); o.z = math::lane(a.z, l);
@@ -620,7 +649,13 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
     if (mode != Finish::KickStart) { p.f(k) = Fs[l]; p.t(k) = Ts[l]; }
   }
   if (mode == Finish::Store) return;
-  const Vec3T<Real<W>> F = load_lanes<W>(Span<Vec3>{Fs, W}, 0), T = load_lanes<W>(Span<Vec3>{Ts, W}, 0);
+  // lane by lane: Fs, Ts were just written component by component, and a whole-vector load
+  // would stall on those stores
+  const auto in_lanes = [](const Vec3* a) {
+    return Vec3T<Real<W>>{from_lanes<W>([&](int l) { return a[l].x; }), from_lanes<W>([&](int l) { return a[l].y; }),
+                          from_lanes<W>([&](int l) { return a[l].z; })};
+  };
+  const Vec3T<Real<W>> F = in_lanes(Fs), T = in_lanes(Ts);
   BodyLanes<W> s = load_body<W>(p, k0);
   const auto ok = kick_lanes<W>(s, dt, scheme, vmax2, F, T);
   for (int l = 0; l < W; ++l)
