@@ -87,10 +87,6 @@ struct BondView {
   Span<unsigned char> status;
   Span<Vec3Block> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (blocks)
   Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
-  CULM_INLINE BondState state_of(Index k) const { return state(k / kBondBlock).get(k % kBondBlock); }
-  CULM_INLINE Vec3 force_of(Index k) const { return F(k / kBondBlock).get(k % kBondBlock); }
-  CULM_INLINE Vec3 torque_i_of(Index k) const { return Ti(k / kBondBlock).get(k % kBondBlock); }
-  CULM_INLINE Vec3 torque_j_of(Index k) const { return Tj(k / kBondBlock).get(k % kBondBlock); }
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.
