@@ -434,8 +434,8 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   }
   // the batch's state and loads: W consecutive slots of one block (BondView), read and
   // written whole
-  const Index k0 = batch * W, slot = k0 % kBondBlock;
-  BondStateBlock& sb = b.state(k0 / kBondBlock);
+  const Index k0 = batch * W, blk = k0 / kBondBlock, slot = k0 % kBondBlock;
+  BondStateBlock& sb = b.state(blk);
   const auto run3 = [&](const Vec3Block& a) {
     return V{load_run<W>(a.x + slot), load_run<W>(a.y + slot), load_run<W>(a.z + slot)};
   };
@@ -470,13 +470,12 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
   put3(sb.ft, select(ok, s.ft, before.ft));
   put3(sb.mt, select(ok, s.mt, before.mt));
-  const Index blk = k0 / kBondBlock;
   put3(b.F(blk), select(ok, out.force_i, V{}));
   put3(b.Ti(blk), select(ok, out.torque_i, V{}));
   put3(b.Tj(blk), select(ok, out.torque_j, V{}));
   if (any(failed)) {
     for (int l = 0; l < W; ++l) {
-      if (!(live >> l & 1) || !(lane(st.tension, l) || lane(st.shear, l))) continue;
+      if (!(live >> l & 1) || !lane(failed, l)) continue;
       b.status(k[l]) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
       broke = 1;
     }
