@@ -99,17 +99,10 @@ inline DispatchPath set_dispatch_path(DispatchPath want) {
   const DispatchPath best = detail::best_dispatch_path();
   return detail::dispatch_path_slot() = static_cast<int>(want) < static_cast<int>(best) ? want : best;
 }
-/// Caps the lanes at `lanes`: 4 takes the best AVX2 copy, fewer the build's own path.
-/// Returns the width now taken.
-inline int set_dispatch_lanes(int lanes) {
-  set_dispatch_path(lanes >= 4 ? DispatchPath::Avx2Wide : DispatchPath::Own);
-  return dispatch_lanes();
-}
 #else
 #define CULM_HAVE_WIDE_DISPATCH 0
 inline DispatchPath dispatch_path() { return DispatchPath::Own; }
 inline int dispatch_lanes() { return kLanes; }
-inline int set_dispatch_lanes(int) { return kLanes; }
 inline DispatchPath set_dispatch_path(DispatchPath) { return DispatchPath::Own; }
 #endif
 

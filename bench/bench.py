@@ -465,15 +465,16 @@ def w_bend_batch(name):
 TRIAD = []
 
 
-def triad_binary():
-    exe = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(CTX.culm))), "bench", "triad")
+def bench_binary(name):
+    """bench/<name> of culm's build (triad, cores), or None where it was not built."""
+    exe = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(CTX.culm))), "bench", name)
     return exe if os.access(exe, os.X_OK) else None
 
 
 def w_triad():
     """Memory bandwidth of this machine now (bench/triad.cpp): far beyond the caches, and a
     working set of a few MiB (the last-level cache), at each thread count."""
-    exe = triad_binary()
+    exe = bench_binary("triad")
     if not exe:
         CTX.notes.append("bench/triad not built: no memory bandwidth figure (cmake --build build --target triad)")
         return
@@ -498,8 +499,8 @@ def w_cores(when):
     """Arithmetic speed of each CPU, alone and all at once (bench/cores.cpp), at the start and
     at the end of the run: on a virtual machine the CPUs need not be equal or independent, and
     what they give changes over an hour."""
-    exe = os.path.join(os.path.dirname(triad_binary() or ""), "cores")
-    if not triad_binary() or not os.access(exe, os.X_OK):
+    exe = bench_binary("cores")
+    if not exe:
         if when == "start":
             CTX.notes.append("bench/cores not built: no CPU speed figure (cmake --build build --target cores)")
         return
