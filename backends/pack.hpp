@@ -51,16 +51,36 @@ constexpr int kLanes = 2;
 /// the finish pass take a third copy: the same 4 lanes in ymm registers, but 32 of them
 /// instead of 16, so that the bond update and a batch's body state spill far less (the
 /// fused multiply-add stays off: -ffp-contract=off). The pair kernel stays on AVX2, where
-/// the copy with AVX-512 ran 4 % slower. CULM_LANES=2 in the environment keeps the build's
-/// own (SSE2) path, CULM_LANES=4 the AVX2 one without AVX-512; tests choose each path with
-/// set_dispatch_path. (An 8-lane AVX-512 copy by the same target attribute ran the tube
-/// benchmark 1.41 -> 1.62 s, slower than AVX2: GCC's inlined callees build its packs lane
-/// by lane there with masked broadcasts. A build for the machine, CULM_NATIVE=ON, compiles
-/// everything for AVX-512 and runs 8 lanes well.)
-enum class DispatchPath { Own = 0, Avx2 = 1, Avx2Wide = 2 };
+/// that copy ran 4 % slower.
+///
+/// A fourth path, on the same CPUs, where the build has kernels/avx512.cpp (host backends,
+/// GCC): the bond kernel, the capsule pair loop and, in a scene with capsules, the finish
+/// pass in 8 lanes of AVX-512, from that file compiled for AVX-512 as a whole (a target
+/// attribute on a function does not give it: GCC's inlined callees built its packs lane by
+/// lane with masked broadcasts, and an 8-lane copy by attribute ran slower than AVX2). The
+/// sphere pairs and a finish pass over spheres alone stay on the third path, where 8 lanes
+/// ran 7 % (settle-fall's pairs and finish) and 3 % (the tube's finish) slower.
+///
+/// CULM_LANES in the environment caps the path: 2 keeps the build's own (SSE2), 4 the AVX2
+/// copy, 4x32 the AVX2 copy in 32 registers, 8 (or unset) takes the best. The tests choose
+/// each path with set_dispatch_path. A build for the machine (CULM_NATIVE=ON) compiles
+/// everything for its CPU and dispatches nothing.
+enum class DispatchPath { Own = 0, Avx2 = 1, Avx2Wide = 2, Avx512 = 3 };
+/// The name CULM_LANES gives a path.
+inline const char* dispatch_name(DispatchPath d) {
+  switch (d) {
+    case DispatchPath::Avx2: return "4";
+    case DispatchPath::Avx2Wide: return "4x32";
+    case DispatchPath::Avx512: return "8";
+    default: return "2";
+  }
+}
 #if CULM_HAVE_PACK && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__AVX2__) && \
     !CULM_DEVICE_KERNELS
 #define CULM_HAVE_WIDE_DISPATCH 1
+#ifndef CULM_HAVE_AVX512_OBJECT
+#define CULM_HAVE_AVX512_OBJECT 0
+#endif
 #define CULM_TARGET_AVX2 __attribute__((target("avx2")))
 #define CULM_TARGET_AVX2_WIDE __attribute__((target("avx2,avx512f,avx512vl,avx512dq")))
 namespace detail {
@@ -70,12 +90,11 @@ inline DispatchPath best_dispatch_path() {
   if (__builtin_cpu_supports("avx2")) {
     best = DispatchPath::Avx2;
     if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512dq"))
-      best = DispatchPath::Avx2Wide;
+      best = CULM_HAVE_AVX512_OBJECT ? DispatchPath::Avx512 : DispatchPath::Avx2Wide;
   }
   if (const char* cap = std::getenv("CULM_LANES")) {
-    const int c = std::atoi(cap);
-    if (c >= kLanes && c < 4) best = DispatchPath::Own;
-    else if (c == 4 && best == DispatchPath::Avx2Wide) best = DispatchPath::Avx2;
+    for (const DispatchPath d : {DispatchPath::Own, DispatchPath::Avx2, DispatchPath::Avx2Wide, DispatchPath::Avx512})
+      if (std::strcmp(cap, dispatch_name(d)) == 0 && static_cast<int>(d) < static_cast<int>(best)) best = d;
   }
   return best;
 }
@@ -86,13 +105,18 @@ inline DispatchPath& dispatch_path_slot() {
 }  // namespace detail
 /// The path the host kernels take.
 inline DispatchPath dispatch_path() { return detail::dispatch_path_slot(); }
-/// The lanes the host kernels run in: 4 (AVX2) or kLanes (the build's own).
-inline int dispatch_lanes() { return dispatch_path() == DispatchPath::Own ? kLanes : 4; }
-/// Whether a kernel asked for W lanes takes an AVX2 copy (W is the build's own width and
-/// the dispatch is at 4): the one test of the three kernels' dispatch blocks.
-template <int W> inline bool takes_avx2() { return W == kLanes && W < 4 && dispatch_lanes() == 4; }
+/// The most lanes the host kernels run in: kLanes (the build's own), 4 (AVX2) or 8 (the
+/// AVX-512 object's kernels; the others in 4).
+inline int dispatch_lanes() {
+  return dispatch_path() == DispatchPath::Own ? kLanes : dispatch_path() == DispatchPath::Avx512 ? 8 : 4;
+}
+/// Whether a kernel asked for W lanes takes a dispatched copy (W is the build's own width and
+/// the path is not the build's own): the one test of the three kernels' dispatch blocks.
+template <int W> inline bool takes_avx2() { return W == kLanes && W < 4 && dispatch_path() != DispatchPath::Own; }
 /// Whether the AVX2 copy is the one with AVX-512's 32 registers (the bond and finish kernels).
-inline bool takes_wide_registers() { return dispatch_path() == DispatchPath::Avx2Wide; }
+inline bool takes_wide_registers() { return static_cast<int>(dispatch_path()) >= static_cast<int>(DispatchPath::Avx2Wide); }
+/// Whether the kernels that have one take their 8-lane AVX-512 copy (kernels/avx512.cpp).
+inline bool takes_avx512() { return dispatch_path() == DispatchPath::Avx512; }
 /// Sets the path the kernels take, at most what the CPU and CULM_LANES allow, and returns
 /// the path now taken (for the tests, which compare every path).
 inline DispatchPath set_dispatch_path(DispatchPath want) {

@@ -12,6 +12,17 @@
 #include "kernels/integrator.hpp"
 #include "kernels/views.hpp"
 
+#if CULM_HAVE_WIDE_DISPATCH && CULM_HAVE_AVX512_OBJECT
+// The kernels compiled for AVX-512 in 8 lanes (kernels/avx512.cpp), each on this file's
+// views and options (the same types under another namespace name there): compute_bonds
+// with BondV2Law, the capsule pair loop and finish_step with HertzMindlinLaw.
+extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, const void* opt, void* bal);
+extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal);
+extern "C" double culm_avx512_finish_hm(const void* p, const void* c, const void* b, const void* inc, const void* gv,
+                                        const void* tab, const void* gravity, double dt, int scheme, double vmax,
+                                        int mode, const void* tip_ref, const void* bad, void* bal);
+#endif
+
 namespace culm::kernels {
 
 enum class Scheme { Verlet, Euler };
@@ -358,6 +369,13 @@ void pair_loop(const ParticleView& p, const PairView& c, const TableView& tab, d
 #if CULM_HAVE_WIDE_DISPATCH
   // the build's width taken in AVX2's registers where the CPU has them (pack.hpp)
   if (math::takes_avx2<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+    if constexpr (Capsules && std::is_same_v<Law, HertzMindlinLaw>)
+      if (math::takes_avx512()) {
+        culm_avx512_capsule_pairs_hm(&p, &c, &tab, dt, bal);
+        return;
+      }
+#endif
     backend::parallel_for("culm::pair_contacts", (c.n + 3) / 4, [=](Index batch) CULM_TARGET_AVX2 {
       pair_batch<Law, 4, Capsules>(p, c, tab, dt, batch);
     }, 4, bal);
@@ -383,6 +401,7 @@ struct BondOptions {
   bool moment_feedback = true;
   double damping = 0;
 };
+
 
 /// One batch of W bonds of compute_bonds (below).
 template <class Law, int W>
@@ -492,6 +511,10 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   int broke = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_avx2<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+    if constexpr (std::is_same_v<Law, BondV2Law>)
+      if (math::takes_avx512()) return culm_avx512_bonds_v2(&p, &b, dt, &opt, bal) != 0;
+#endif
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::bonds", (b.n + 3) / 4, [=](Index batch, int& any) CULM_TARGET_AVX2_WIDE {
         bond_batch<Law, 4>(p, b, dt, opt, batch, any);
@@ -706,6 +729,12 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_avx2<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+    if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
+      if (math::takes_avx512() && c.capsules)
+        return culm_avx512_finish_hm(&p, &c, &b, &inc, &gv, &tab, &gravity, dt, static_cast<int>(scheme), vmax,
+                                     static_cast<int>(mode), &tip_ref, &bad, bal);
+#endif
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
         finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);

@@ -25,3 +25,10 @@ endif()
 # tools/plot_curves.py marks F_B (the smoothed maximum), checked on a curve with a spike
 add_test(NAME tools_plot_curves_marks_F_B
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/plot_check.py ${CMAKE_SOURCE_DIR}/tools/plot_curves.py)
+
+# The AVX-512 object (kernels/avx512.cpp) shares no symbol with the rest of the build.
+if(TARGET culm_kernels_avx512)
+  add_test(NAME avx512_object_symbols
+    COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DARCHIVE=$<TARGET_FILE:culm_kernels_avx512>
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/check_avx512_object.cmake)
+endif()

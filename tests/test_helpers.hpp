@@ -34,22 +34,23 @@ template <class V> bool same_bits(const V& a, const V& b) {
 }
 
 /// Runs f() once on each path the kernels' run-time dispatch takes on this CPU for the
-/// build's own width (backends/pack.hpp: kLanes itself, 4 lanes in AVX2, and 4 lanes in
-/// AVX2 with AVX-512's 32 registers, which the pair kernel has no copy for: it takes its
-/// AVX2 copy there) and returns the paths run, as "2, 4, 4 (32 registers)"; the dispatch is
-/// left as it was.
+/// build's own width (backends/pack.hpp: kLanes itself, 4 lanes in AVX2, 4 lanes in AVX2
+/// with AVX-512's 32 registers, which the pair kernel has no copy for: it takes its AVX2
+/// copy there, and 8 lanes of the AVX-512 object, for the bonds, the capsule pairs and the
+/// finish pass of capsules) and returns the paths run, as "2, 4, 4 (32 registers), 8
+/// (AVX-512 object)"; the dispatch is left as it was.
 template <class F> std::string on_each_dispatch(F&& f) {
   using P = math::DispatchPath;
   const P was = math::dispatch_path();
   std::string ran;
   int last = -1;
-  for (const P want : {P::Own, P::Avx2, P::Avx2Wide}) {
+  for (const P want : {P::Own, P::Avx2, P::Avx2Wide, P::Avx512}) {
     const P got = math::set_dispatch_path(want);
     if (static_cast<int>(got) == last) continue;
     last = static_cast<int>(got);
     f();
     ran += (ran.empty() ? "" : ", ") + std::to_string(math::dispatch_lanes()) +
-           (got == P::Avx2Wide ? " (32 registers)" : "");
+           (got == P::Avx2Wide ? " (32 registers)" : got == P::Avx512 ? " (AVX-512 object)" : "");
   }
   math::set_dispatch_path(was);
   return ran;
