@@ -6,6 +6,9 @@
 /// loads in a fixed order (no atomics: results do not depend on the thread count), and
 /// geometry contacts over particles, which add their loads last.
 #include <limits>
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+#include <immintrin.h>
+#endif
 
 #include "backends/backend.hpp"
 #include "kernels/capsule.hpp"
@@ -231,9 +234,46 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
   return maxd2;
 }
 
+#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+/// Eight vectors v(idx[l]) in three packs of 8 (the x, y and z of each lane): each one read
+/// as 4 doubles with the 4th masked off (a masked load reads nothing past the array), the
+/// rows then transposed by shuffles: 8 loads and 11 shuffles instead of 24 loads and 21
+/// inserts. The same values as lane by lane, moved differently. The mask is hidden from
+/// the compiler, which would otherwise take each load apart into its own lane by lane
+/// sequence again. (tube12x100's bonds -11 %, the bending sample's pairs -8 %.)
+// GCC 12 warns, wrongly, of an undefined operand inside its own header's unpack and insert
+// intrinsics once they are inlined (GCC bug 105593).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+template <class I>
+CULM_INLINE math::Vec3T<math::Pack<8>> gather_8(Span<Vec3> v, const I* idx) {
+  static_assert(sizeof(Vec3) == 3 * sizeof(double), "a Vec3 is three consecutive doubles");
+  const double* base = &v.ptr[0].x;
+  __mmask8 three = 0x7;
+  asm("" : "+k"(three));
+  const auto row = [&](int l) { return _mm256_maskz_loadu_pd(three, base + 3 * static_cast<Index>(idx[l])); };
+  const auto two = [&](int l) { return _mm512_insertf64x4(_mm512_zextpd256_pd512(row(l)), row(l + 4), 1); };
+  const __m512d a = two(0), b = two(1), c = two(2), d = two(3);   // rows l and l + 4
+  const __m512d t0 = _mm512_unpacklo_pd(a, b);   // x0 x1 z0 z1 x4 x5 z4 z5
+  const __m512d t1 = _mm512_unpackhi_pd(a, b);   // y0 y1 -  -  y4 y5 -  -
+  const __m512d t2 = _mm512_unpacklo_pd(c, d);   // x2 x3 z2 z3 x6 x7 z6 z7
+  const __m512d t3 = _mm512_unpackhi_pd(c, d);   // y2 y3 -  -  y6 y7 -  -
+  const __m512i first = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0), second = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+  using P = math::Pack<8>;
+  return {P(_mm512_permutex2var_pd(t0, first, t2)), P(_mm512_permutex2var_pd(t1, first, t3)),
+          P(_mm512_permutex2var_pd(t0, second, t2))};
+}
+#pragma GCC diagnostic pop
+#endif
+
 /// Vector of W lanes from v(idx[l]) (a scalar for W = 1).
 template <int W, class I>
 CULM_INLINE math::Vec3T<math::Real<W>> gather_lanes(Span<Vec3> v, const I* idx) {
+#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+  if constexpr (W == 8) return gather_8(v, idx);
+  else
+#endif
   return {math::from_lanes<W>([&](int l) { return v(idx[l]).x; }),
           math::from_lanes<W>([&](int l) { return v(idx[l]).y; }),
           math::from_lanes<W>([&](int l) { return v(idx[l]).z; })};
@@ -463,12 +503,16 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   };
   const BondStateT<R> before{load_run<W>(sb.fn + slot), load_run<W>(sb.mn + slot), run3(sb.ft), run3(sb.mt)};
   BondStateT<R> s = before;
-  const R si_anchor = lanes([&](int l) { return b.anchor_i(k[l]); });
-  const R sj_anchor = lanes([&](int l) { return b.anchor_j(k[l]); });
+  // a per-bond array's lanes: one vector load where the batch is whole (its bonds are
+  // consecutive), else lane by lane (the last batch repeats its last bond)
+  const bool whole = k0 + W <= b.n;
+  const auto per_bond = [&](Span<double> a) { return whole ? load_run<W>(&a(k0)) : lanes([&](int l) { return a(k[l]); }); };
+  const R si_anchor = per_bond(b.anchor_i);
+  const R sj_anchor = per_bond(b.anchor_j);
   R sm = 0.0, sI = 0.0;
   if (opt.damping > 0) {
-    sm = lanes([&](int l) { return b.sqrt_mstar(k[l]); });
-    sI = lanes([&](int l) { return b.sqrt_istar(k[l]); });
+    sm = per_bond(b.sqrt_mstar);
+    sI = per_bond(b.sqrt_istar);
   }
   const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
   // anchors at the centres (spheres; bond_geometry's x + 0 axis is x): no axis to read
