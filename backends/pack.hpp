@@ -54,12 +54,13 @@ constexpr int kLanes = 2;
 /// that copy ran 4 % slower.
 ///
 /// A fourth path, on the same CPUs, where the build has kernels/avx512.cpp (host backends,
-/// GCC): the bond kernel, the capsule pair loop and, in a scene with capsules, the finish
-/// pass in 8 lanes of AVX-512, from that file compiled for AVX-512 as a whole (a target
-/// attribute on a function does not give it: GCC's inlined callees built its packs lane by
-/// lane with masked broadcasts, and an 8-lane copy by attribute ran slower than AVX2). The
-/// sphere pairs and a finish pass over spheres alone stay on the third path, where 8 lanes
-/// ran 7 % (settle-fall's pairs and finish) and 3 % (the tube's finish) slower.
+/// GCC): the bond kernel and the capsule pair loop in 8 lanes of AVX-512, from that file
+/// compiled for AVX-512 as a whole (a target attribute on a function does not give it:
+/// GCC's inlined callees built its packs lane by lane with masked broadcasts, and an 8-lane
+/// copy by attribute ran slower than AVX2). The sphere pairs stay on AVX2 and the finish
+/// pass on the third path, where 8 lanes ran slower: settle-fall's pairs and finish 7 %,
+/// the tube's finish 3 %, the capsule packings' finish 9-33 % (only the bending sample's,
+/// in cache, gained: 9 %).
 ///
 /// CULM_LANES in the environment caps the path: 2 keeps the build's own (SSE2), 4 the AVX2
 /// copy, 4x32 the AVX2 copy in 32 registers, 8 (or unset) takes the best. The tests choose

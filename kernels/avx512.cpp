@@ -1,9 +1,8 @@
 /// \file avx512.cpp
-/// Three kernels of kernels/step.hpp compiled for AVX-512 in 8 lanes, which a build for the
+/// Two kernels of kernels/step.hpp compiled for AVX-512 in 8 lanes, which a build for the
 /// default x86-64 target takes at run time where the CPU has AVX-512 F, VL and DQ
 /// (backends/pack.hpp: DispatchPath::Avx512): the bond update (compute_bonds with
-/// BondV2Law), the capsule pair loop and the finish pass of a scene with capsules (with
-/// HertzMindlinLaw). This file alone is compiled with -mavx2 -mavx512f -mavx512vl
+/// BondV2Law) and the capsule pair loop (with HertzMindlinLaw). This file alone is compiled with -mavx2 -mavx512f -mavx512vl
 /// -mavx512dq and, like every file, -ffp-contract=off: each lane computes what the scalar
 /// code does, bit for bit (the kernels' width tests compare every path).
 ///
@@ -11,7 +10,7 @@
 /// shared with the files compiled for the default target, and the linker would keep one
 /// copy of each, perhaps this file's, which a CPU without AVX-512 cannot run. So culm's
 /// headers are read here with the namespace culm renamed: nothing of culm in this object
-/// shares a name with the rest. The three entries below are its only external names (the
+/// shares a name with the rest. The two entries below are its only external names (the
 /// test avx512_object_symbols lists the object's symbols and fails on any other).
 #if !(defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__))
 #error "kernels/avx512.cpp is compiled with -mavx2 -mavx512f -mavx512vl -mavx512dq"
@@ -37,14 +36,4 @@ extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, con
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal) {
   K::pair_loop<K::HertzMindlinLaw, 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), as<K::TableView>(tab), dt,
                                             static_cast<Balance*>(bal));
-}
-
-extern "C" double culm_avx512_finish_hm(const void* p, const void* c, const void* b, const void* inc, const void* gv,
-                                        const void* tab, const void* gravity, double dt, int scheme, double vmax,
-                                        int mode, const void* tip_ref, const void* bad, void* bal) {
-  return K::finish_step<K::HertzMindlinLaw, 8>(
-      as<K::ParticleView>(p), as<K::PairView>(c), as<K::BondView>(b), as<K::IncidenceView>(inc), as<K::GeomView>(gv),
-      as<K::TableView>(tab), as<K::Vec3>(gravity), dt, static_cast<K::Scheme>(scheme), vmax,
-      static_cast<K::Finish>(mode), as<K::Span<K::Vec3>>(tip_ref), as<K::Span<K::Index>>(bad),
-      static_cast<Balance*>(bal));
 }

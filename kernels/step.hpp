@@ -18,12 +18,9 @@
 #if CULM_HAVE_WIDE_DISPATCH && CULM_HAVE_AVX512_OBJECT
 // The kernels compiled for AVX-512 in 8 lanes (kernels/avx512.cpp), each on this file's
 // views and options (the same types under another namespace name there): compute_bonds
-// with BondV2Law, the capsule pair loop and finish_step with HertzMindlinLaw.
+// with BondV2Law and the capsule pair loop with HertzMindlinLaw.
 extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, const void* opt, void* bal);
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal);
-extern "C" double culm_avx512_finish_hm(const void* p, const void* c, const void* b, const void* inc, const void* gv,
-                                        const void* tab, const void* gravity, double dt, int scheme, double vmax,
-                                        int mode, const void* tip_ref, const void* bad, void* bal);
 #endif
 
 namespace culm::kernels {
@@ -773,12 +770,6 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_avx2<W>()) {
-#if CULM_HAVE_AVX512_OBJECT
-    if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
-      if (math::takes_avx512() && c.capsules)
-        return culm_avx512_finish_hm(&p, &c, &b, &inc, &gv, &tab, &gravity, dt, static_cast<int>(scheme), vmax,
-                                     static_cast<int>(mode), &tip_ref, &bad, bal);
-#endif
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
         finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);

@@ -36,8 +36,8 @@ template <class V> bool same_bits(const V& a, const V& b) {
 /// Runs f() once on each path the kernels' run-time dispatch takes on this CPU for the
 /// build's own width (backends/pack.hpp: kLanes itself, 4 lanes in AVX2, 4 lanes in AVX2
 /// with AVX-512's 32 registers, which the pair kernel has no copy for: it takes its AVX2
-/// copy there, and 8 lanes of the AVX-512 object, for the bonds, the capsule pairs and the
-/// finish pass of capsules) and returns the paths run, as "2, 4, 4 (32 registers), 8
+/// copy there, and 8 lanes of the AVX-512 object, for the bonds and the capsule pairs) and
+/// returns the paths run, as "2, 4, 4 (32 registers), 8
 /// (AVX-512 object)"; the dispatch is left as it was.
 template <class F> std::string on_each_dispatch(F&& f) {
   using P = math::DispatchPath;
