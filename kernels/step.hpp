@@ -232,17 +232,17 @@ inline double integrate_first(const ParticleView& p, Span<Vec3> tip_ref, double 
 }
 
 #if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+// GCC 12 warns, wrongly, of an undefined operand inside its own header's unpack and insert
+// intrinsics once they are inlined (GCC bug 105593).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 /// Eight vectors v(idx[l]) in three packs of 8 (the x, y and z of each lane): each one read
 /// as 4 doubles with the 4th masked off (a masked load reads nothing past the array), the
 /// rows then transposed by shuffles: 8 loads and 11 shuffles instead of 24 loads and 21
 /// inserts. The same values as lane by lane, moved differently. The mask is hidden from
 /// the compiler, which would otherwise take each load apart into its own lane by lane
 /// sequence again. (tube12x100's bonds -11 %, the bending sample's pairs -8 %.)
-// GCC 12 warns, wrongly, of an undefined operand inside its own header's unpack and insert
-// intrinsics once they are inlined (GCC bug 105593).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
 template <class I>
 CULM_INLINE math::Vec3T<math::Pack<8>> gather_8(Span<Vec3> v, const I* idx) {
   static_assert(sizeof(Vec3) == 3 * sizeof(double), "a Vec3 is three consecutive doubles");
@@ -438,7 +438,6 @@ struct BondOptions {
   bool moment_feedback = true;
   double damping = 0;
 };
-
 
 /// One batch of W bonds of compute_bonds (below).
 template <class Law, int W>
