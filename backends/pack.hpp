@@ -113,7 +113,7 @@ inline int dispatch_lanes() {
 }
 /// Whether a kernel asked for W lanes takes a dispatched copy (W is the build's own width and
 /// the path is not the build's own): the one test of the three kernels' dispatch blocks.
-template <int W> inline bool takes_avx2() { return W == kLanes && W < 4 && dispatch_path() != DispatchPath::Own; }
+template <int W> inline bool takes_dispatched_copy() { return W == kLanes && W < 4 && dispatch_path() != DispatchPath::Own; }
 /// Whether the AVX2 copy is the one with AVX-512's 32 registers (the bond and finish kernels).
 inline bool takes_wide_registers() { return static_cast<int>(dispatch_path()) >= static_cast<int>(DispatchPath::Avx2Wide); }
 /// Whether the kernels that have one take their 8-lane AVX-512 copy (kernels/avx512.cpp).

@@ -3,8 +3,9 @@ add_library(culm_kernels INTERFACE)
 add_library(culm::kernels ALIAS culm_kernels)
 target_link_libraries(culm_kernels INTERFACE culm::backend)
 
-# The bond kernel also compiled for AVX-512 in 8 lanes (kernels/avx512.cpp), which a build
-# for the default x86-64 target takes at run time where the CPU has it (backends/pack.hpp).
+# The bond kernel and the capsule pair loop also compiled for AVX-512 in 8 lanes
+# (kernels/avx512.cpp), which a build for the default x86-64 target takes at run time where
+# the CPU has it (backends/pack.hpp).
 # Host backends with GCC only: the same condition as the dispatch's (CULM_HAVE_WIDE_DISPATCH),
 # less Kokkos, whose own inline functions would be compiled for AVX-512 here too.
 set(CULM_AVX512_OBJECT OFF)

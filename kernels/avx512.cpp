@@ -2,9 +2,10 @@
 /// Two kernels of kernels/step.hpp compiled for AVX-512 in 8 lanes, which a build for the
 /// default x86-64 target takes at run time where the CPU has AVX-512 F, VL and DQ
 /// (backends/pack.hpp: DispatchPath::Avx512): the bond update (compute_bonds with
-/// BondV2Law) and the capsule pair loop (with HertzMindlinLaw). This file alone is compiled with -mavx2 -mavx512f -mavx512vl
-/// -mavx512dq and, like every file, -ffp-contract=off: each lane computes what the scalar
-/// code does, bit for bit (the kernels' width tests compare every path).
+/// BondV2Law) and the capsule pair loop (with HertzMindlinLaw). This file alone is compiled
+/// with -mavx2 -mavx512f -mavx512vl -mavx512dq and, like every file, -ffp-contract=off:
+/// each lane computes what the scalar code does, bit for bit (the kernels' width tests
+/// compare every path).
 ///
 /// Every inline function and template instantiated here would otherwise be a weak symbol
 /// shared with the files compiled for the default target, and the linker would keep one

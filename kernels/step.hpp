@@ -405,7 +405,7 @@ template <class Law, int W, bool Capsules>
 void pair_loop(const ParticleView& p, const PairView& c, const TableView& tab, double dt, backend::Balance* bal) {
 #if CULM_HAVE_WIDE_DISPATCH
   // the build's width taken in AVX2's registers where the CPU has them (pack.hpp)
-  if (math::takes_avx2<W>()) {
+  if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
     if constexpr (Capsules && std::is_same_v<Law, HertzMindlinLaw>)
       if (math::takes_avx512()) {
@@ -550,7 +550,7 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
                    backend::Balance* bal = nullptr) {
   int broke = 0;
 #if CULM_HAVE_WIDE_DISPATCH
-  if (math::takes_avx2<W>()) {
+  if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
     if constexpr (std::is_same_v<Law, BondV2Law>)
       if (math::takes_avx512()) return culm_avx512_bonds_v2(&p, &b, dt, &opt, bal) != 0;
@@ -768,7 +768,7 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   const double vmax2 = vmax * vmax;
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
-  if (math::takes_avx2<W>()) {
+  if (math::takes_dispatched_copy<W>()) {
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
         finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
