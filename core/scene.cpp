@@ -310,6 +310,31 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
     if (path.is_relative()) path = std::filesystem::path(deck.file).parent_path() / path;
     read_lammps_data(path.string(), sim, type);
   }
+  // groups: settings for the particles whose ids lie in a range, applied once every
+  // particle exists (a data file's lines carry no fixed flag or load; LAMMPS would set them
+  // by group too)
+  for (Section& s : root.tables("groups")) {
+    const std::vector<double> r = s.numbers("ids", 2, 2);
+    if (r[0] != std::floor(r[0]) || r[1] != std::floor(r[1]) || r[0] > r[1] || std::abs(r[0]) > 9e15 ||
+        std::abs(r[1]) > 9e15)
+      s.fail("ids", "expected [first, last]: two integer particle ids, first <= last");
+    const bool set_fixed = s.has("fixed"), set_force = s.has("external_force");
+    const bool fixed = s.flag("fixed", false);
+    const Vec3 force = s.vec3("external_force", Vec3{});
+    if (!set_fixed && !set_force) s.fail("fixed", "a group sets fixed and/or external_force");
+    s.done();
+    const long first = static_cast<long>(r[0]), last = static_cast<long>(r[1]);
+    Index hits = 0;
+    ParticleStore& P = sim.particles;
+    for (Index k = 0; k < P.size(); ++k) {
+      if (P.id[k] < first || P.id[k] > last) continue;
+      if (set_fixed) P.frozen[k] = fixed ? 1 : 0;
+      if (set_force) P.fext[k] = force;
+      ++hits;
+    }
+    if (hits == 0)
+      s.fail("ids", "no particle has an id in [" + std::to_string(first) + ", " + std::to_string(last) + "]");
+  }
   for (Section& s : root.tables("planes")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Plane));
   for (Section& s : root.tables("rollers")) sim.geometries.push_back(read_geometry(s, sim, Geometry::Roller));
   root.done();
