@@ -173,32 +173,51 @@ class Series:
 RESULTS = []
 
 
+PENDING = []
+
+
 def run_series(s, make_cmd, parse_loop, env=None, cwd=None, is_culm=True):
-    """Repeat a configuration; make_cmd(rep) -> argv. parse_loop(logfile) -> (rate, extra)."""
-    for rep in range(CTX.repeats):
-        logfile = os.path.join(CTX.logs, f"{s.workload}_{s.code}_np{s.np}_r{rep}.log")
-        rc, wall, rss = timed(make_cmd(rep), logfile, env=env, cwd=cwd)
-        s.log = os.path.relpath(logfile, ROOT)
-        if rc != 0:
-            s.rc = rc
-            break
-        s.walls.append(wall)
-        if rss:
-            s.rss.append(rss)
-        rate, extra = parse_loop(logfile)
-        if rate:
-            s.loop_rates.append(rate)
-        s.extra.update(extra or {})
-    RESULTS.append(s)
-    status = "ok" if s.ok() else f"FAILED rc={s.rc} (log {s.log})"
-    if s.ok():
-        loop = s.loop_rate()
-        log(f"  {s.workload:15s} {s.code:8s} np={s.np}  wall {s.wall():8.3f} s  "
-            f"{s.rate():.3e} element-steps/s" + (f"  (loop {loop:.3e})" if loop else ""))
-    else:
-        log(f"  {s.workload:15s} {s.code:8s} np={s.np}  {status}")
-        (CTX.failures if is_culm else CTX.peer_failures).append(f"{s.workload} {s.code} np={s.np}: {status}")
+    """Queue a configuration's repeats; make_cmd(rep) -> argv, parse_loop(logfile) -> (rate, extra).
+    They run at the next flush_series(), interleaved with the workload's other series (so
+    make_cmd runs later: bind what it needs as default arguments, not by closure)."""
+    PENDING.append((s, make_cmd, parse_loop, env, cwd, is_culm))
     return s
+
+
+def flush_series():
+    """Run the queued series' repeats round robin: repeat 0 of every code and thread count,
+    then repeat 1, ... A slow spell of the machine (this VM's speed drifts by 10-50 % over
+    an hour) then falls on culm and its peers alike instead of on one code's three runs, and
+    the medians' ratios compare runs made minutes apart."""
+    jobs = PENDING[:]
+    PENDING.clear()
+    for rep in range(CTX.repeats):
+        for s, make_cmd, parse_loop, env, cwd, is_culm in jobs:
+            if s.rc != 0:
+                continue
+            logfile = os.path.join(CTX.logs, f"{s.workload}_{s.code}_np{s.np}_r{rep}.log")
+            rc, wall, rss = timed(make_cmd(rep), logfile, env=env, cwd=cwd)
+            s.log = os.path.relpath(logfile, ROOT)
+            if rc != 0:
+                s.rc = rc
+                continue
+            s.walls.append(wall)
+            if rss:
+                s.rss.append(rss)
+            rate, extra = parse_loop(logfile)
+            if rate:
+                s.loop_rates.append(rate)
+            s.extra.update(extra or {})
+    for s, _, _, _, _, is_culm in jobs:
+        RESULTS.append(s)
+        status = "ok" if s.ok() else f"FAILED rc={s.rc} (log {s.log})"
+        if s.ok():
+            loop = s.loop_rate()
+            log(f"  {s.workload:15s} {s.code:8s} np={s.np}  wall {s.wall():8.3f} s  "
+                f"{s.rate():.3e} element-steps/s" + (f"  (loop {loop:.3e})" if loop else ""))
+        else:
+            log(f"  {s.workload:15s} {s.code:8s} np={s.np}  {status}")
+            (CTX.failures if is_culm else CTX.peer_failures).append(f"{s.workload} {s.code} np={s.np}: {status}")
 
 
 # ---------------------------------------------------------------------------- culm -------
@@ -227,7 +246,7 @@ def culm_run(workload, deck, elements, steps, dt, bonds=None, sets=()):
                "--set", f"simulation.duration={steps * dt!r}"]
         for kv in sets:
             cmd += ["--set", kv]
-        run_series(s, lambda rep: cmd, culm_json_loop(s))
+        run_series(s, lambda rep, cmd=cmd: cmd, culm_json_loop(s))
 
 
 # ---------------------------------------------------------------------------- peers ------
@@ -274,7 +293,7 @@ def peer_settle(workload, code, data, n, steps):
         else:
             cmd = ["yade", f"-j{np_}", "-n", "-x", os.path.join(peers, "settle_yade.py"), data, str(steps)]
             parse = yade_loop(n, steps)
-        run_series(s, lambda rep: cmd, parse, env=env, cwd=CTX.work, is_culm=False)
+        run_series(s, lambda rep, cmd=cmd: cmd, parse, env=env, cwd=CTX.work, is_culm=False)
 
 
 def peer_tube(workload, m, rings, steps, n, bonds):
@@ -282,7 +301,7 @@ def peer_tube(workload, m, rings, steps, n, bonds):
     for nt in CTX.peer_threads:
         s = Series(workload, "yade", nt, n, steps, bonds)
         cmd = ["yade", f"-j{nt}", "-n", "-x", script, str(m), str(rings), str(steps)]
-        run_series(s, lambda rep: cmd, yade_loop(n, steps), env={"OMP_NUM_THREADS": "1"}, cwd=CTX.work,
+        run_series(s, lambda rep, cmd=cmd: cmd, yade_loop(n, steps), env={"OMP_NUM_THREADS": "1"}, cwd=CTX.work,
                    is_culm=False)
 
 
@@ -345,17 +364,19 @@ def w_tube(name):
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log(f"{name}: tube {m}x{rings}, {n} spheres, {nb} bonds, {steps} steps")
     culm_run(name, deck, n, steps, 1e-7, bonds=nb)
-    for s in RESULTS:
-        if s.workload == name and s.code == "culm" and s.ok() and s.extra.get("bonds") not in (None, nb):
-            CTX.failures.append(f"{name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
-            log(f"  {name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
     if ("yade", name) in CTX.skip:
         CTX.notes.append(f"yade {name}: left out of this run (--skip)")
     elif "yade" in CTX.peers:
         peer_tube(name, m, rings, steps, n, nb)
-        for s in RESULTS:
-            if s.workload == name and s.code == "yade" and s.ok() and s.extra.get("bonds") != str(nb):
-                CTX.peer_failures.append(f"{name}: Yade bonded {s.extra.get('bonds')} pairs, expected {nb}")
+    flush_series()
+    for s in RESULTS:
+        if s.workload != name or not s.ok():
+            continue
+        if s.code == "culm" and s.extra.get("bonds") not in (None, nb):
+            CTX.failures.append(f"{name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
+            log(f"  {name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
+        if s.code == "yade" and s.extra.get("bonds") != str(nb):
+            CTX.peer_failures.append(f"{name}: Yade bonded {s.extra.get('bonds')} pairs, expected {nb}")
 
 
 def w_capsules(name):
@@ -386,7 +407,7 @@ def w_bend(name):
     log(f"{name}: culm bend examples/internode.toml --set {' --set '.join(sets)}")
     for nt in CTX.threads:
         s = Series(name, "culm", nt, 0, 0)
-        run_series(s, lambda rep: bend_cmd(nt, sets, os.path.join(CTX.work, "bend-out")), culm_json_loop(s))
+        run_series(s, lambda rep, nt=nt: bend_cmd(nt, sets, os.path.join(CTX.work, "bend-out")), culm_json_loop(s))
 
 
 BATCH = []
@@ -703,7 +724,9 @@ def main():
     for w in selected:
         try:
             RUNNERS[w](w)
+            flush_series()
         except Exception as e:  # a broken generator or deck is a culm-side failure
+            PENDING.clear()
             CTX.failures.append(f"{w}: {type(e).__name__}: {e}")
             log(f"  {w}: ERROR {type(e).__name__}: {e}")
     w_cores("end")
