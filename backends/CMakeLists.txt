@@ -9,7 +9,11 @@ if(CULM_BACKEND STREQUAL "serial")
 elseif(CULM_BACKEND STREQUAL "openmp")
   set(CULM_BACKEND_ID 1)
   find_package(OpenMP REQUIRED)
-  target_link_libraries(culm_backend INTERFACE OpenMP::OpenMP_CXX)
+  # omp_env.c sets libgomp's wait policy before libgomp reads it: its constructor must run
+  # first, so it is named after libgomp among the needed libraries (cli/main.cpp checks
+  # that it did, and otherwise restarts the program with the policy set)
+  add_library(culm_omp_env SHARED omp_env.c)
+  target_link_libraries(culm_backend INTERFACE OpenMP::OpenMP_CXX culm_omp_env)
 elseif(CULM_BACKEND STREQUAL "kokkos")
   set(CULM_BACKEND_ID 2)
   find_package(Kokkos REQUIRED)

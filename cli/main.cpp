@@ -71,6 +71,11 @@ int guarded(const std::function<int()>& f) {
 
 }  // namespace
 
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+extern "C" int culm_omp_env_preset;   // backends/omp_env.c
+constexpr int kOmpEnvSentinel = 7;      // its OMP_MAX_TASK_PRIORITY
+#endif
+
 int main(int argc, char** argv) {
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   // How OpenMP threads wait between the step's loops. Spinning without bound (libgomp's
@@ -79,14 +84,16 @@ int main(int argc, char** argv) {
   // 10 us on this kind of VM, 4 to 5 loops a step. So: passive with a short spin of 1000
   // pause iterations (about 20 us) first, enough to bridge the gap between two loops of a
   // step; oversubscribed teams do not spin at all (libgomp's throttled count is 0 under
-  // passive). libgomp reads both when it loads: set them (unless the user chose either)
-  // and start again.
+  // passive). libgomp reads both once, as it loads. backends/omp_env.c sets them before that
+  // (unless the user chose either), and its sentinel says whether libgomp read them; where
+  // it did not, set them and start again (a second load of the program, about 13 ms).
   // Under valgrind /proc/self/exe is valgrind's tool, which refuses to start directly: no
   // restart there (its preload library names it).
+  const bool preset = culm_omp_env_preset && omp_get_max_task_priority() == kOmpEnvSentinel;
   const char* preload = std::getenv("LD_PRELOAD");
   const bool valgrind = preload && std::strstr(preload, "vgpreload");
-  if (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT") && !std::getenv("CULM_NO_REEXEC") &&
-      !valgrind) {
+  if (!preset && (culm_omp_env_preset || (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT"))) &&
+      !std::getenv("CULM_NO_REEXEC") && !valgrind) {
     setenv("OMP_WAIT_POLICY", "passive", 1);
     setenv("GOMP_SPINCOUNT", "1000", 1);
     setenv("CULM_NO_REEXEC", "1", 1);
