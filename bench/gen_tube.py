@@ -133,5 +133,6 @@ def main():
         f.write("\n".join(lines) + "\n")
     print(f"{out} (+ {os.path.basename(data)}): {len(pos)} spheres, {want} bonds by contact (factor {factor})")
 
+
 if __name__ == "__main__":
     main()
