@@ -90,10 +90,10 @@ int main(int argc, char** argv) {
   // Under valgrind /proc/self/exe is valgrind's tool, which refuses to start directly: no
   // restart there (its preload library names it).
   const bool preset = culm_omp_env_preset && omp_get_max_task_priority() == kOmpEnvSentinel;
+  const bool user_chose = !culm_omp_env_preset && (std::getenv("OMP_WAIT_POLICY") || std::getenv("GOMP_SPINCOUNT"));
   const char* preload = std::getenv("LD_PRELOAD");
   const bool valgrind = preload && std::strstr(preload, "vgpreload");
-  if (!preset && (culm_omp_env_preset || (!std::getenv("OMP_WAIT_POLICY") && !std::getenv("GOMP_SPINCOUNT"))) &&
-      !std::getenv("CULM_NO_REEXEC") && !valgrind) {
+  if (!preset && !user_chose && !std::getenv("CULM_NO_REEXEC") && !valgrind) {
     setenv("OMP_WAIT_POLICY", "passive", 1);
     setenv("GOMP_SPINCOUNT", "1000", 1);
     setenv("CULM_NO_REEXEC", "1", 1);
