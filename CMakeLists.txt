@@ -16,6 +16,7 @@ set_property(CACHE CULM_BACKEND PROPERTY STRINGS serial openmp kokkos)
 option(CULM_WERROR "treat warnings as errors" OFF)
 option(CULM_TESTS "build the test suite" ON)
 
+option(CULM_HDF5_STATIC "link HDF5's static archive (libhdf5-dev ships it): a run then loads none of the 35 shared libraries the shared HDF5 needs, libcurl's among them" ON)
 option(CULM_NATIVE "compile for this machine's CPU (-march=native): faster, not portable" OFF)
 if(CULM_NATIVE)
   include(CheckCXXCompilerFlag)
@@ -56,7 +57,25 @@ add_custom_target(culm_git_hash
   BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/culm_git_hash.hpp
   COMMENT "git hash")
 
+# HDF5's shared library brings libcurl, GnuTLS, Kerberos and LDAP (its S3 driver), which took
+# 15 of a process's 19 ms to load and start. The static archive needs only zlib and szip of
+# them; FindHDF5 still lists libcurl and libcrypto, which --as-needed leaves out, as no
+# object culm uses refers to them.
+# FindHDF5 caches the library it found: a build folder configured the other way forgets it.
+if(NOT DEFINED CULM_HDF5_STATIC_FOUND OR NOT CULM_HDF5_STATIC STREQUAL CULM_HDF5_STATIC_FOUND)
+  get_cmake_property(_cache_vars CACHE_VARIABLES)
+  foreach(_v IN LISTS _cache_vars)
+    if(_v MATCHES "^HDF5_")
+      unset(${_v} CACHE)
+    endif()
+  endforeach()
+endif()
+set(HDF5_USE_STATIC_LIBRARIES ${CULM_HDF5_STATIC})
 find_package(HDF5 REQUIRED COMPONENTS C)
+set(CULM_HDF5_STATIC_FOUND ${CULM_HDF5_STATIC} CACHE INTERNAL "CULM_HDF5_STATIC when HDF5 was last found")
+if(CULM_HDF5_STATIC)
+  add_link_options(LINKER:--as-needed)
+endif()
 find_package(toml11 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
