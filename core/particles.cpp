@@ -94,6 +94,7 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   const Index k = n_++;
   i[k] = pi; j[k] = pj; type[k] = bond_type;
   anchor_i[k] = ai; anchor_j[k] = aj;
+  anchored_ = anchored_ || ai != 0 || aj != 0;
   const std::array<double, 5> key{p.Sn, p.St, p.sigma_max, p.tau_max, p.RB};
   auto it = set_index_.find(key);
   if (it == set_index_.end()) {
@@ -142,6 +143,8 @@ kernels::BondView BondStore::view() {
   b.state = blocks(state.span());
   b.F = blocks(F.span()); b.Ti = blocks(Ti.span()); b.Tj = blocks(Tj.span());
   b.sqrt_mstar = sqrt_mstar.span(); b.sqrt_istar = sqrt_istar.span();
+  b.anchored = anchored_;
+  b.several_sets = sets_.size() > 1;
   return b;
 }
 

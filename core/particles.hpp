@@ -116,6 +116,7 @@ class BondStore {
  private:
   void grow(Index cap);
   Index n_ = 0, cap_ = 0;
+  bool anchored_ = false;   ///< some bond's anchor is not 0
   std::vector<kernels::BondParams> sets_;
   std::map<std::array<double, 5>, int> set_index_;
 };

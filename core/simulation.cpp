@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 #include <sstream>
+#include <stdexcept>
+#include <string>
 
 namespace culm {
 using namespace math;
@@ -239,7 +241,8 @@ void Simulation::rebuild_neighbours() {
   touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
   {
     // each particle's loads in gather order: its pairs, then its bonds
-    std::vector<Index> loff, load;
+    std::vector<Index> loff;
+    std::vector<kernels::LoadEntry> load;
     const Index nb = bonds.size();
     build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
     load_off_.assign(loff);
@@ -313,10 +316,18 @@ kernels::GeomView Simulation::geom_view() {
 }
 
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
-                     const int* bond_i, const int* bond_j, std::vector<Index>& off, std::vector<Index>& load) {
-  constexpr Index kBytes = static_cast<Index>(sizeof(Vec3));   // an entry's low 3 bits hold its kind
-  static_assert(sizeof(Vec3) % 8 == 0, "a Vec3's byte offset leaves three bits for the kind");
+                     const int* bond_i, const int* bond_j, std::vector<Index>& off,
+                     std::vector<kernels::LoadEntry>& load) {
+  using kernels::load_entry;
+  constexpr Index kBytes = static_cast<Index>(sizeof(Vec3));
+  static_assert(sizeof(Vec3) % 8 == 0 && sizeof(kernels::Vec3Block) % 8 == 0,
+                "byte offsets are multiples of 8: half of one leaves two bits for the kind");
   const Index np = static_cast<Index>(pair_j.size());
+  // the largest offset of either kind must fit an entry (kernels::LoadEntry)
+  const Index reach = std::max(kBytes * np, kernels::bond_vec3_offset(nbonds));
+  if (reach / kernels::kLoadEntryScale > static_cast<Index>(std::numeric_limits<kernels::LoadEntry>::max() & ~3u))
+    throw std::length_error("culm: " + std::to_string(np) + " candidate pairs and " + std::to_string(nbonds) +
+                            " bonds are more than a load list's 32-bit entries reach (8 GiB of loads)");
   off.assign(static_cast<std::size_t>(n + 1), 0);
   for (Index i = 0; i < n; ++i) off[i + 1] = pair_off[i + 1] - pair_off[i];
   for (Index e = 0; e < np; ++e) off[pair_j[e] + 1]++;
@@ -326,11 +337,11 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
   std::vector<Index> fill(off.begin(), off.end() - 1);
   // the kinds in gather order: each pass appends to every particle's entries
   for (Index i = 0; i < n; ++i)
-    for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = kBytes * e + kernels::kPairFirst;
-  for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = kBytes * e + kernels::kPairSecond;
+    for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = load_entry(kBytes * e, kernels::kPairFirst);
+  for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = load_entry(kBytes * e, kernels::kPairSecond);
   for (Index m = 0; m < nbonds; ++m) {
-    load[fill[bond_i[m]]++] = kernels::bond_vec3_offset(m) + kernels::kBondFirst;
-    load[fill[bond_j[m]]++] = kernels::bond_vec3_offset(m) + kernels::kBondSecond;
+    load[fill[bond_i[m]]++] = load_entry(kernels::bond_vec3_offset(m), kernels::kBondFirst);
+    load[fill[bond_j[m]]++] = load_entry(kernels::bond_vec3_offset(m), kernels::kBondSecond);
   }
 }
 

@@ -99,7 +99,8 @@ struct TimeStepInfo {
 /// second (pair_j: the second particle of each pair), both in pair order, then its bonds
 /// (bond_i, bond_j of nbonds bonds) in bond order. off: n + 1 offsets into load.
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
-                     const int* bond_i, const int* bond_j, std::vector<Index>& off, std::vector<Index>& load);
+                     const int* bond_i, const int* bond_j, std::vector<Index>& off,
+                     std::vector<kernels::LoadEntry>& load);
 
 class Simulation {
  public:
@@ -185,7 +186,8 @@ class Simulation {
   Array<Vec3> shear_, pF_, pTi_, pTj_;
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
-  Array<Index> load_off_, load_;   ///< each particle's load entries (kernels::IncidenceView)
+  Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
+  Array<kernels::LoadEntry> load_;
   Array<Vec3> x_ref_;
   Array<Index> bad_blk_;        // per sensor block: 1 + the last particle that went wrong
   // geometry

@@ -459,12 +459,13 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   // each field's lanes in registers (from_lanes); one set for all lanes (the usual case:
   // a bond's set comes from its type pair) is broadcast
   const auto lanes = [&](auto f) { return from_lanes<W>(f); };
-  int P[W];
+  int P[W] = {};
   bool one_set = true;
-  for (int l = 0; l < W; ++l) {
-    P[l] = b.param(k[l]);
-    one_set = one_set && P[l] == P[0];
-  }
+  if (b.several_sets)
+    for (int l = 0; l < W; ++l) {
+      P[l] = b.param(k[l]);
+      one_set = one_set && P[l] == P[0];
+    }
   const auto set = [&](int l) -> const BondParams& { return b.sets(P[l]); };
   const BondParams& s0 = set(0);
   BondParamsT<R> bp;
@@ -503,8 +504,8 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   // consecutive), else lane by lane (the last batch repeats its last bond)
   const bool whole = k0 + W <= b.n;
   const auto per_bond = [&](Span<double> a) { return whole ? load_run<W>(&a(k0)) : lanes([&](int l) { return a(k[l]); }); };
-  const R si_anchor = per_bond(b.anchor_i);
-  const R sj_anchor = per_bond(b.anchor_j);
+  const R si_anchor = b.anchored ? per_bond(b.anchor_i) : R(0.0);
+  const R sj_anchor = b.anchored ? per_bond(b.anchor_j) : R(0.0);
   R sm = 0.0, sI = 0.0;
   if (opt.damping > 0) {
     sm = per_bond(b.sqrt_mstar);
@@ -607,9 +608,9 @@ CULM_INLINE void gather_particle(const ParticleView& p, const LoadArrays& la, co
   // only k's own loads are read, no other particle's state: the pass that gathers can
   // also begin the next step (finish_step with a fused start)
   for (Index e = inc.off(k); e < inc.off(k + 1); ++e) {
-    const Index entry = inc.load(e);
-    const int kind = static_cast<int>(entry & 3);
-    const Index at = entry & ~Index{7}, stride = la.stride[kind];
+    const LoadEntry entry = inc.load(e);
+    const int kind = static_cast<int>(entry & 3u);
+    const Index at = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
     F += la.sign[kind & 1] * vec3_at(la.F[kind] + at, stride);
     T += vec3_at(la.T[kind] + at, stride);
   }

@@ -42,13 +42,18 @@ enum LoadKind : int { kPairFirst = 0, kPairSecond = 1, kBondFirst = 2, kBondSeco
 /// Each particle's loads in the fixed order it gathers them (CSR): its pairs as first, its
 /// pairs as second (both in pair order), then its bonds (in bond order). One list, so that
 /// the gather runs one loop per particle instead of one per kind (with a few loads of each
-/// kind the loops' exits, mispredicted, were what the gather cost). An entry is the byte
-/// offset of element m's x component and, in its low bits, its LoadKind: 24 m in an array of
-/// Vec3 for a pair, bond_vec3_offset(m) in an array of Vec3Block for a bond (built by
-/// culm::build_load_list).
+/// kind the loops' exits, mispredicted, were what the gather cost). An entry is half the
+/// byte offset of element m's x component (a multiple of 8: 24 m in an array of Vec3 for a
+/// pair, bond_vec3_offset(m) in an array of Vec3Block for a bond) and, in its low two bits,
+/// its LoadKind: 32 bits reach 8 GiB of loads (built by culm::build_load_list).
+using LoadEntry = std::uint32_t;
+constexpr Index kLoadEntryScale = 2;   ///< byte offset = (entry & ~3) * kLoadEntryScale
+CULM_INLINE LoadEntry load_entry(Index byte_offset, LoadKind kind) {
+  return static_cast<LoadEntry>(byte_offset / kLoadEntryScale) | static_cast<LoadEntry>(kind);
+}
 struct IncidenceView {
-  Span<Index> off;    ///< n+1: particle k's entries are [off[k], off[k+1])
-  Span<Index> load;   ///< the entries
+  Span<Index> off;        ///< n+1: particle k's entries are [off[k], off[k+1])
+  Span<LoadEntry> load;   ///< the entries
 };
 
 /// Bonds keep their state and loads in blocks of kBondBlock (an array of structures of
@@ -87,6 +92,12 @@ struct BondView {
   Span<unsigned char> status;
   Span<Vec3Block> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (blocks)
   Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
+  /// Whether some bond's anchor lies off its element's centre; without, every anchor is 0
+  /// and the kernel reads none of them.
+  bool anchored = true;
+  /// Whether the bonds have more than one parameter set; without, the kernel reads no
+  /// bond's set index (each is 0).
+  bool several_sets = true;
 };
 
 /// Prescribed-motion geometry as the kernels see it at the current step.

@@ -183,7 +183,8 @@ struct FinishFixture {
   Index n = 0;
   std::vector<Vec3> pF, pTi, pTj, shear, tips;
   std::vector<unsigned char> touching;
-  std::vector<Index> pair_off, loads, zeros, bad;
+  std::vector<Index> pair_off, zeros, bad;
+  std::vector<K::LoadEntry> loads;
   std::vector<Index> none_index;
   K::PairView pairs() {
     K::PairView c;
@@ -265,7 +266,7 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
         fx.pF.push_back(rv(1e-3)); fx.pTi.push_back(rv(1e-7)); fx.pTj.push_back(Vec3{});
         fx.shear.push_back(Vec3{}); fx.touching.push_back(1);
         fx.pair_off.push_back(k);
-        fx.loads.push_back(static_cast<std::uint32_t>(4 * k + K::kPairFirst));
+        fx.loads.push_back(K::load_entry(k * static_cast<Index>(sizeof(Vec3)), K::kPairFirst));
       }
       fx.pair_off.push_back(n);
       fx.zeros.assign(n + 1, 0);

@@ -282,7 +282,8 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   const std::vector<Index> pair_off{0, 2, 3, 4, 4};
   const std::vector<int> pair_i{0, 0, 1, 2}, pair_j{1, 2, 3, 3};
   const std::vector<int> bond_i{1, 2}, bond_j{0, 3};
-  std::vector<Index> off, load;
+  std::vector<Index> off;
+  std::vector<kernels::LoadEntry> load;
   build_load_list(n, pair_off, pair_j, 2, bond_i.data(), bond_j.data(), off, load);
   // a pair's entry: its Vec3's byte offset; a bond's: its x's in the blocks (bond 1 is
   // slot 1 of block 0, one double after bond 0; bond 9 is slot 1 of block 1)
@@ -290,10 +291,12 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   CHECK(kernels::bond_vec3_offset(9) == static_cast<Index>(sizeof(kernels::Vec3Block)) + B1);
   using K = kernels::LoadKind;
   CHECK(off == std::vector<Index>{0, 3, 6, 9, 12});
-  CHECK(load == std::vector<Index>{0 * B + K::kPairFirst, 1 * B + K::kPairFirst, 0 * B1 + K::kBondSecond,
-                                   2 * B + K::kPairFirst, 0 * B + K::kPairSecond, 0 * B1 + K::kBondFirst,
-                                   3 * B + K::kPairFirst, 1 * B + K::kPairSecond, 1 * B1 + K::kBondFirst,
-                                   2 * B + K::kPairSecond, 3 * B + K::kPairSecond, 1 * B1 + K::kBondSecond});
+  // an entry: half the byte offset, the kind in the low two bits
+  const auto entry = [](Index bytes, K kind) { return static_cast<kernels::LoadEntry>(bytes / 2 + kind); };
+  CHECK(load == std::vector<kernels::LoadEntry>{entry(0 * B, K::kPairFirst), entry(1 * B, K::kPairFirst), entry(0 * B1, K::kBondSecond),
+                                                entry(2 * B, K::kPairFirst), entry(0 * B, K::kPairSecond), entry(0 * B1, K::kBondFirst),
+                                                entry(3 * B, K::kPairFirst), entry(1 * B, K::kPairSecond), entry(1 * B1, K::kBondFirst),
+                                                entry(2 * B, K::kPairSecond), entry(3 * B, K::kPairSecond), entry(1 * B1, K::kBondSecond)});
 
   // loads with distinct values, summed by the gather and in the order written out
   std::mt19937 rng(7);
