@@ -48,6 +48,17 @@ inline int concurrency() {
 #endif
 }
 
+/// Whether the execution space runs on the host, in the calling thread when concurrency()
+/// is 1 (the serial and OpenMP backends; Kokkos where its default space is a host one): a
+/// kernel may then be called directly on the arrays, outside parallel_for.
+inline bool host_execution() {
+#if CULM_BACKEND_ID == CULM_BACKEND_KOKKOS
+  return Kokkos::SpaceAccessibility<Kokkos::HostSpace, Kokkos::DefaultExecutionSpace::memory_space>::accessible;
+#else
+  return true;
+#endif
+}
+
 /// Set the thread count of the execution space (OpenMP only; others ignore it).
 inline void set_threads(int n) {
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP

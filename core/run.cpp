@@ -189,7 +189,7 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
 Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulation::Split& split) {
   Json j;
   j.num("integrate_s", t.integrate).num("neighbours_s", t.neighbours).num("pairs_s", t.pairs)
-      .num("bonds_s", t.bonds).num("finish_s", t.finish).num("neighbour_builds", rebuilds);
+      .num("bonds_s", t.bonds).num("finish_s", t.finish).num("sweep_s", t.sweep).num("neighbour_builds", rebuilds);
   if (!split.pairs.empty() || !split.bonds.empty() || !split.finish.empty()) {
     Json s;
     if (!split.pairs.empty()) s.nums("pairs", split.pairs);

@@ -247,6 +247,10 @@ void Simulation::rebuild_neighbours() {
     build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
     load_off_.assign(loff);
     load_.assign(load);
+    std::vector<Index> pe, be;
+    build_sweep_plan(n, off, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, pe, be);
+    sweep_pair_end_.assign(pe);
+    sweep_bond_end_.assign(be);
   }
   std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
   for (Index k = 0; k < n; ++k) {
@@ -313,6 +317,19 @@ kernels::GeomView Simulation::geom_view() {
   gv.shear = geo_shear_.span();
   gv.force = geo_pf_.span();
   return gv;
+}
+
+void build_sweep_plan(Index n, const std::vector<Index>& pair_off, Index nbonds, const int* bond_i, const int* bond_j,
+                      std::vector<Index>& pair_end, std::vector<Index>& bond_end) {
+  const Index S = kernels::kSensorBlock, nblk = (n + S - 1) / S;
+  pair_end.assign(static_cast<std::size_t>(nblk), 0);
+  bond_end.assign(static_cast<std::size_t>(nblk), 0);
+  for (Index blk = 0; blk < nblk; ++blk) pair_end[blk] = pair_off[std::min(n, (blk + 1) * S)];
+  for (Index m = 0; m < nbonds; ++m) {
+    const Index blk = std::min(bond_i[m], bond_j[m]) / S;
+    bond_end[blk] = std::max(bond_end[blk], m + 1);
+  }
+  for (Index blk = 1; blk < nblk; ++blk) bond_end[blk] = std::max(bond_end[blk], bond_end[blk - 1]);
 }
 
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
@@ -516,18 +533,30 @@ void Simulation::step(bool read_after) {
   // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
   const kernels::BondView b = bonds.view();
-  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_, &balance_[1]);
-  phase_.pairs += clock.lap();
-  kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
-  // a broken bond's pair joins the contact search at the next step's build
-  if (kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo, &balance_[2]) && !settings.bonded_contacts) rebuild_due_ = true;
-  phase_.bonds += clock.lap();
+  const kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
   const kernels::Finish mode = read_after ? kernels::Finish::Kick : kernels::Finish::KickStart;
-  const double fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
-                                                                    settings.gravity, dt_, scheme, settings.max_speed,
-                                                                    mode, x_ref_.span(), bad_blk_.span(), &balance_[3]);
-  if (G > 0) sum_geometry_forces();
-  phase_.finish += clock.lap();
+  double fin = 0;
+  bool broke = false;
+  if (sweep && backend::concurrency() == 1 && backend::host_execution()) {
+    const kernels::SweepPlan plan{sweep_pair_end_.span(), sweep_bond_end_.span()};
+    fin = kernels::sweep_step<kernels::HertzMindlinLaw, kernels::BondV2Law>(
+        p, c, tab, b, bo, incidence_view(), geom_view(), settings.gravity, dt_, scheme, settings.max_speed, mode,
+        x_ref_.span(), bad_blk_.span(), plan, broke);
+    if (G > 0) sum_geometry_forces();
+    phase_.sweep += clock.lap();
+  } else {
+    kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_, &balance_[1]);
+    phase_.pairs += clock.lap();
+    broke = kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo, &balance_[2]);
+    phase_.bonds += clock.lap();
+    fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab, settings.gravity,
+                                                         dt_, scheme, settings.max_speed, mode, x_ref_.span(),
+                                                         bad_blk_.span(), &balance_[3]);
+    if (G > 0) sum_geometry_forces();
+    phase_.finish += clock.lap();
+  }
+  // a broken bond's pair joins the contact search at the next step's build
+  if (broke && !settings.bonded_contacts) rebuild_due_ = true;
   if (fin == std::numeric_limits<double>::infinity()) {
     particles.to_host();
     bad_blk_.to_host();

@@ -98,6 +98,14 @@ struct TimeStepInfo {
 /// its pairs as first (row i of the half list: pair_off, n + 1 offsets), its pairs as
 /// second (pair_j: the second particle of each pair), both in pair order, then its bonds
 /// (bond_i, bond_j of nbonds bonds) in bond order. off: n + 1 offsets into load.
+/// sweep_step's plan (kernels::SweepPlan), per sensor block of n particles: the pairs up to
+/// pair_off at the block's end and the bonds up to 1 + the last bond whose lower-numbered
+/// particle lies before the block's end (a running maximum: any bond order is planned
+/// right; bonds in the order of their first particle, as the contact search creates them,
+/// are computed a block at a time).
+void build_sweep_plan(Index n, const std::vector<Index>& pair_off, Index nbonds, const int* bond_i, const int* bond_j,
+                      std::vector<Index>& pair_end, std::vector<Index>& bond_end);
+
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
                      const int* bond_i, const int* bond_j, std::vector<Index>& off,
                      std::vector<kernels::LoadEntry>& load);
@@ -109,6 +117,10 @@ class Simulation {
   Tables tables;
   std::vector<Geometry> geometries;
   Settings settings;
+  /// Whether a step on one host thread takes the pairs, bonds and the final pass in one
+  /// sweep over the particles (kernels::sweep_step, bitwise the three passes' results);
+  /// false: the three passes, as on more threads (the tests compare the two).
+  bool sweep = true;
 
   /// Computes dt (or checks a given one against the bound: std::invalid_argument),
   /// copies to the execution space and builds the neighbour list. Call once before step().
@@ -138,7 +150,9 @@ class Simulation {
   Index rebuilds() const { return rebuilds_; }
   /// Wall time spent in each phase of the step since initialize (s), for the profile of
   /// `--json`: a few clock reads per step, next to microseconds to milliseconds of work.
-  struct PhaseTimes { double integrate = 0, neighbours = 0, pairs = 0, bonds = 0, finish = 0; };
+  /// A sweep (one thread) is timed as a whole: sweep holds it, and pairs, bonds and finish
+  /// stay 0 in the steps it takes.
+  struct PhaseTimes { double integrate = 0, neighbours = 0, pairs = 0, bonds = 0, finish = 0, sweep = 0; };
   const PhaseTimes& phase_times() const { return phase_; }
   /// The current split among the threads of the pair, bond and finish loops (shares of
   /// each loop's range; empty below 2 threads or before a loop ran in parallel).
@@ -187,6 +201,7 @@ class Simulation {
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
+  Array<Index> sweep_pair_end_, sweep_bond_end_;   ///< kernels::SweepPlan
   Array<kernels::LoadEntry> load_;
   Array<Vec3> x_ref_;
   Array<Index> bad_blk_;        // per sensor block: 1 + the last particle that went wrong

@@ -11,8 +11,10 @@
 /// shared with the files compiled for the default target, and the linker would keep one
 /// copy of each, perhaps this file's, which a CPU without AVX-512 cannot run. So culm's
 /// headers are read here with the namespace culm renamed: nothing of culm in this object
-/// shares a name with the rest. The two entries below are its only external names (the
-/// test avx512_object_symbols lists the object's symbols and fails on any other).
+/// shares a name with the rest. The four entries below are its only external names (the
+/// test avx512_object_symbols lists the object's symbols and fails on any other): the two
+/// kernels over all bonds or pairs, and over a range of them in the calling thread
+/// (sweep_step).
 #if !(defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__))
 #error "kernels/avx512.cpp is compiled with -mavx2 -mavx512f -mavx512vl -mavx512dq"
 #endif
@@ -37,4 +39,14 @@ extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, con
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal) {
   K::pair_loop<K::HertzMindlinLaw, 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), as<K::TableView>(tab), dt,
                                             static_cast<Balance*>(bal));
+}
+
+extern "C" int culm_avx512_bond_range_v2(const void* p, const void* b, double dt, const void* opt, long m0, long m1) {
+  return K::bond_range<K::BondV2Law, 8>(as<K::ParticleView>(p), as<K::BondView>(b), dt, as<K::BondOptions>(opt), m0, m1);
+}
+
+extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, const void* tab, double dt, long m0,
+                                                  long m1) {
+  K::pair_range<K::HertzMindlinLaw, 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), as<K::TableView>(tab), dt, m0,
+                                             m1);
 }

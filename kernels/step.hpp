@@ -21,6 +21,11 @@
 // with BondV2Law and the capsule pair loop with HertzMindlinLaw.
 extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, const void* opt, void* bal);
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal);
+// the same on the pairs or bonds [m0, m1) rounded to whole batches of 8 (sweep_step), in
+// the calling thread
+extern "C" int culm_avx512_bond_range_v2(const void* p, const void* b, double dt, const void* opt, long m0, long m1);
+extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, const void* tab, double dt, long m0,
+                                                  long m1);
 #endif
 
 namespace culm::kernels {
@@ -785,6 +790,120 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
     finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
   }, backend::Max<double>(maxd2), kSensorBlock, bal);
   return maxd2;
+}
+
+/// The batches of W elements that cover [m0, m1) after those that covered [.., m0): a
+/// range's first batch is the one after the batch holding element m0 - 1, so consecutive
+/// ranges tile the batches, whatever W.
+CULM_INLINE void batch_range(Index m0, Index m1, int W, Index& b0, Index& b1) {
+  b0 = (m0 + W - 1) / W;
+  b1 = (m1 + W - 1) / W;
+}
+/// Pair batches over the elements [m0, m1) (batch_range), in the calling thread.
+template <class Law, int W, bool Capsules>
+CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index m0,
+                            Index m1) {
+  Index b0, b1;
+  batch_range(m0, m1, W, b0, b1);
+  for (Index batch = b0; batch < b1; ++batch) pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
+}
+/// Bond batches over [m0, m1) (batch_range), in the calling thread; whether a bond broke.
+template <class Law, int W>
+CULM_INLINE int bond_range(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index m0, Index m1) {
+  Index b0, b1;
+  batch_range(m0, m1, W, b0, b1);
+  int broke = 0;
+  for (Index batch = b0; batch < b1; ++batch) bond_batch<Law, W>(p, b, dt, opt, batch, broke);
+  return broke;
+}
+
+/// What sweep_step computes before it finishes each sensor block: the pairs [0,
+/// pair_end(blk)) and the bonds [0, bond_end(blk)), every pair and bond that involves a
+/// particle of blocks 0..blk, and none that involves a particle of an earlier block for
+/// the first time (culm::build_sweep_plan).
+struct SweepPlan {
+  Span<Index> pair_end;   ///< per sensor block: pair_off at the block's end (rows of first particles before it)
+  Span<Index> bond_end;   ///< per sensor block: 1 + the last bond whose first-numbered particle lies before its end
+};
+
+/// Steps 3 to 7 in one pass over the sensor blocks, in the calling thread: for each block,
+/// the pairs and bonds its particles still wait for (plan), then finish_step's work on the
+/// block. Each pair, bond and particle gets exactly the arithmetic of compute_pair_contacts,
+/// compute_bonds and finish_step one after another, in the same order, so the results are
+/// bitwise theirs (tests/test_sweep.cpp); a pair or bond is computed before any of its
+/// particles moves on (the plan), while the loads it wrote are still in the cache. What the
+/// three passes read and write twice from memory (the particles' state and the loads,
+/// 0.9 MB for tube12x100, more than the L2) is read once. Returns finish_step's value;
+/// broke: whether a bond broke.
+template <class Law, class BondLaw, int W = math::kLanes>
+double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab, const BondView& b, BondOptions opt,
+                  const IncidenceView& inc, const GeomView& gv, Vec3 gravity, double dt, Scheme scheme,
+                  double vmax, Finish mode, Span<Vec3> tip_ref, Span<Index> bad, const SweepPlan& plan,
+                  bool& broke) {
+  const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
+  const double vmax2 = vmax * vmax;
+  double m = 0;
+  int brk = 0;
+  Index pdone = 0, bdone = 0;
+  const auto pairs = [&](Index m0, Index m1) {
+#if CULM_HAVE_WIDE_DISPATCH
+    if (math::takes_dispatched_copy<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+      if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
+        if (c.capsules && math::takes_avx512()) {
+          culm_avx512_capsule_pair_range_hm(&p, &c, &tab, dt, m0, m1);
+          return;
+        }
+#endif
+      if (c.capsules) [&]() CULM_TARGET_AVX2 { pair_range<Law, 4, true>(p, c, tab, dt, m0, m1); }();
+      else [&]() CULM_TARGET_AVX2 { pair_range<Law, 4, false>(p, c, tab, dt, m0, m1); }();
+      return;
+    }
+#endif
+    if (c.capsules) pair_range<Law, W, true>(p, c, tab, dt, m0, m1);
+    else pair_range<Law, W, false>(p, c, tab, dt, m0, m1);
+  };
+  const auto bonds = [&](Index m0, Index m1) {
+#if CULM_HAVE_WIDE_DISPATCH
+    if (math::takes_dispatched_copy<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+      if constexpr (std::is_same_v<BondLaw, BondV2Law>)
+        if (math::takes_avx512()) {
+          brk |= culm_avx512_bond_range_v2(&p, &b, dt, &opt, m0, m1);
+          return;
+        }
+#endif
+      if (math::takes_wide_registers()) brk |= [&]() CULM_TARGET_AVX2_WIDE { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
+      else brk |= [&]() CULM_TARGET_AVX2 { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
+      return;
+    }
+#endif
+    brk |= bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
+  };
+  const auto finish = [&](Index blk) {
+#if CULM_HAVE_WIDE_DISPATCH
+    if (math::takes_dispatched_copy<W>()) {
+      if (math::takes_wide_registers())
+        [&]() CULM_TARGET_AVX2_WIDE {
+          finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+        }();
+      else
+        [&]() CULM_TARGET_AVX2 {
+          finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+        }();
+      return;
+    }
+#endif
+    finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+  };
+  for (Index blk = 0; blk < nb; ++blk) {
+    const Index pe = plan.pair_end(blk), be = plan.bond_end(blk);
+    if (pe > pdone) { pairs(pdone, pe); pdone = pe; }
+    if (be > bdone) { bonds(bdone, be); bdone = be; }
+    finish(blk);
+  }
+  broke = brk != 0;
+  return m;
 }
 
 }  // namespace culm::kernels

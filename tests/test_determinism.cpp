@@ -1,9 +1,11 @@
 // Determinism: a 2520-element settling run gives bitwise identical positions, velocities,
 // orientations and angular velocities with 1 and 2 OpenMP threads and from run to run
 // (no atomics, fixed-order gathers and sums); `culm run examples/settle.toml` writes
-// identical frame and series data with --threads 1 and --threads 2.
+// identical frame and series data with --threads 1 and --threads 2; the one-thread sweep
+// gives the three passes' state bitwise.
 #include <catch2/catch.hpp>
 
+#include <cstdio>
 #include <cstring>
 #include <random>
 #include <string>
@@ -25,6 +27,8 @@ struct State {
   Index rebuilds = 0, touching = 0, pairs = 0, bonds = 0, broken = 0;
   std::vector<double> bond_fn;
   std::vector<double> split_pairs, split_finish;   ///< the loops' split among threads at the end
+  std::vector<Vec3> walls;   ///< the force on each wall at the last step
+  double sweep_s = 0, passes_s = 0;   ///< time in sweep_step and in the three passes (pairs, bonds, finish)
 };
 
 bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
@@ -39,8 +43,9 @@ bool same(const V& a, const V& b) {
 /// its neighbours, with random velocities and spins.
 /// read_every > 1: only every read_every-th step (and the last) is declared read, the others
 /// fuse the next step's start into their last pass (Simulation::step(false)). bonded: bonds
-/// between all neighbours within the creation rule (weak: some break).
-State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
+/// between all neighbours within the creation rule (weak: some break). sweep: whether a
+/// one-thread step may take sweep_step (Simulation::sweep).
+State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
   const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
@@ -71,6 +76,7 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
     sim.tables.set_bond(0, 0, 0, BondPairParams{2e10, 8e9, 1e5, 1e5, 0.8, true});
     sim.create_bonds_by_contact(1.1);
   }
+  sim.sweep = sweep;
   sim.initialize();
   State s;
   s.bonds = sim.bonds.size();
@@ -94,6 +100,10 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false) {
   s.pairs = sim.candidate_pairs();
   s.split_pairs = sim.thread_split().pairs;
   s.split_finish = sim.thread_split().finish;
+  for (std::size_t g = 0; g < sim.geometries.size(); ++g) s.walls.push_back(sim.geometry_force(static_cast<int>(g)));
+  const Simulation::PhaseTimes& t = sim.phase_times();
+  s.sweep_s = t.sweep;
+  s.passes_s = t.pairs + t.bonds + t.finish;
   backend::set_threads(before);
   return s;
 }
@@ -163,6 +173,74 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
     CHECK(same(a.v, c.v));
     CHECK(same(a.w, c.w));
   }
+}
+
+// kernels::sweep_step: on one thread, the pairs, the bonds and the final pass run as one
+// sweep over the sensor blocks (each block after the pairs and bonds its particles wait
+// for). Each element gets the three passes' arithmetic in their order, so the state, the
+// bonds' loads and the wall forces are bitwise those of the three passes, on every
+// dispatch path (lanes 1 to 8, the AVX-512 object's bonds and capsule pairs).
+TEST_CASE("the one-thread sweep (pairs, bonds, final pass per block) gives the bitwise state of the three passes, "
+          "with contacts, walls, bonds (some breaking) and rebuilds, on every dispatch path",
+          "[determinism]") {
+  for (bool bonded : {false, true}) {
+    const int steps = bonded ? 300 : 120;
+    const std::string paths = T::on_each_dispatch([&] {
+      const State a = settle(1, steps, 1, bonded, true);
+      const State b = settle(1, steps, 1, bonded, false);
+      const State c = settle(1, steps, 7, bonded, true);
+      INFO((bonded ? "bonded" : "unbonded") << ": rebuilds " << a.rebuilds << ", max touching " << a.touching
+           << ", bonds " << a.bonds << ", broken " << a.broken << ", lanes " << math::dispatch_lanes());
+      // the sweep ran where asked, the passes where not
+      CHECK(a.sweep_s > 0);
+      CHECK(a.passes_s == 0);
+      CHECK(b.sweep_s == 0);
+      CHECK(b.passes_s > 0);
+      CHECK(a.rebuilds >= 2);
+      if (!bonded) CHECK(a.touching > 100);
+      if (bonded) {
+        CHECK(a.broken > 10);
+        CHECK(a.broken == b.broken);
+        CHECK(same(a.bond_fn, b.bond_fn));
+        CHECK(same(a.bond_fn, c.bond_fn));
+      }
+      CHECK(same(a.walls, b.walls));
+      CHECK(same(a.x, b.x));
+      CHECK(same(a.v, b.v));
+      CHECK(same(a.q, b.q));
+      CHECK(same(a.w, b.w));
+      CHECK(same(a.L, b.L));
+      CHECK(same(a.x, c.x));
+      CHECK(same(a.v, c.v));
+      CHECK(same(a.w, c.w));
+    });
+    std::printf("[sweep] %s bed, %d steps: sweep and three passes bitwise equal on paths %s\n",
+                bonded ? "bonded" : "unbonded", steps, paths.c_str());
+  }
+}
+
+// build_sweep_plan: per sensor block, the pairs up to the block's row end and the bonds up
+// to the last one whose lower-numbered particle lies before the block's end, a running
+// maximum, so that bonds in any order are planned right.
+TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whose first particle is before it",
+          "[determinism]") {
+  const Index S = kernels::kSensorBlock, n = 3 * S - 5;   // 3 blocks, the last short
+  std::vector<Index> pair_off(static_cast<std::size_t>(n + 1));
+  for (Index i = 0; i <= n; ++i) pair_off[i] = 2 * i;   // two pairs a row
+  // bonds by lower particle: block 1, block 0, block 2, block 0, block 1
+  const std::vector<int> bi{int(S + 3), 5, int(2 * S), int(S - 1), int(2 * S - 1)};
+  const std::vector<int> bj{int(S + 4), 1, int(2 * S + 1), int(S), 7};   // bond 4: lower particle 7 (block 0)
+  std::vector<Index> pe, be;
+  build_sweep_plan(n, pair_off, 5, bi.data(), bj.data(), pe, be);
+  CHECK(pe == std::vector<Index>{2 * S, 4 * S, 2 * n});
+  // block 0: bonds 1, 3, 4 (the last: 4, so 0..4); block 1: bond 0, and all before;
+  // block 2: bond 2
+  CHECK(be == std::vector<Index>{5, 5, 5});
+  const std::vector<int> bi2{5, int(S + 3), int(2 * S)}, bj2{1, int(S + 4), int(2 * S + 1)};
+  build_sweep_plan(n, pair_off, 3, bi2.data(), bj2.data(), pe, be);
+  CHECK(be == std::vector<Index>{1, 2, 3});
+  build_sweep_plan(n, pair_off, 0, nullptr, nullptr, pe, be);
+  CHECK(be == std::vector<Index>{0, 0, 0});
 }
 
 TEST_CASE("kinetic_energy() after step(false) refuses: the particles are half a step ahead", "[determinism]") {
