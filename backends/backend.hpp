@@ -6,6 +6,7 @@
 /// this header compile unchanged on each. Nothing physical lives here.
 #include <cstddef>
 #include <cstdint>
+#include <chrono>
 #include <string>
 #include <vector>
 #include <algorithm>
@@ -57,6 +58,11 @@ inline bool host_execution() {
 #else
   return true;
 #endif
+}
+
+/// Seconds on a steady clock (for timing a thread's share of a loop).
+inline double wall_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
 /// Set the thread count of the execution space (OpenMP only; others ignore it).
@@ -255,6 +261,41 @@ void native_reduce(Index n, const F& f, T& result, Index grain, Balance* bal) {
   result = total;
 }
 }  // namespace detail
+
+/// Two loops, the second after every item of the first is done: f1(i, acc) for i in [0,
+/// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. Each loop's range is cut
+/// evenly among the threads, in order (thread k takes the k-th stretch of each). OpenMP:
+/// one parallel region with a barrier between the loops (a region wakes the team, which
+/// with the passive wait policy takes a few microseconds; a barrier costs less); the other
+/// backends: two loops. Host execution spaces (the functors are called with host data).
+template <class F1, class F2, class T>
+void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, const F2& f2, Max<T> r) {
+  using Op = detail::MaxOp<T>;
+  T total = Op::init();
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  (void)label;
+#pragma omp parallel
+  {
+    const int nt = omp_get_num_threads(), k = omp_get_thread_num();
+    T local = Op::init();
+    const auto run = [&](Index n, const auto& f) {
+      const Index chunk = n / nt, extra = n % nt;
+      const Index b = k * chunk + std::min<Index>(k, extra), e = b + chunk + (k < extra ? 1 : 0);
+      for (Index i = b; i < e; ++i) f(i, local);
+    };
+    run(n1, f1);
+#pragma omp barrier
+    run(n2, f2);
+#pragma omp critical(culm_reduce)
+    Op::join(total, local);
+  }
+#else
+  (void)label;
+  for (Index i = 0; i < n1; ++i) f1(i, total);
+  for (Index i = 0; i < n2; ++i) f2(i, total);
+#endif
+  r.ref = total;
+}
 
 /// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc. grain, bal: as parallel_for.
 template <class F, class T>

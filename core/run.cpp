@@ -190,11 +190,12 @@ Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulatio
   Json j;
   j.num("integrate_s", t.integrate).num("neighbours_s", t.neighbours).num("pairs_s", t.pairs)
       .num("bonds_s", t.bonds).num("finish_s", t.finish).num("sweep_s", t.sweep).num("neighbour_builds", rebuilds);
-  if (!split.pairs.empty() || !split.bonds.empty() || !split.finish.empty()) {
+  if (!split.pairs.empty() || !split.bonds.empty() || !split.finish.empty() || !split.sweep.empty()) {
     Json s;
     if (!split.pairs.empty()) s.nums("pairs", split.pairs);
     if (!split.bonds.empty()) s.nums("bonds", split.bonds);
     if (!split.finish.empty()) s.nums("finish", split.finish);
+    if (!split.sweep.empty()) s.nums("sweep", split.sweep);
     j.obj("split", s);
   }
   return j;

@@ -247,11 +247,8 @@ void Simulation::rebuild_neighbours() {
     build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
     load_off_.assign(loff);
     load_.assign(load);
-    std::vector<Index> pe, be;
-    build_sweep_plan(n, off, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, pe, be);
-    sweep_pair_end_.assign(pe);
-    sweep_bond_end_.assign(be);
   }
+  plan_sweep(off, nbr);
   std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
   for (Index k = 0; k < n; ++k) {
     const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
@@ -261,6 +258,80 @@ void Simulation::rebuild_neighbours() {
   x_ref_.assign(tips);
   build_geometry_candidates();
   ++rebuilds_;
+}
+
+void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr) {
+  sweep_threads_ = backend::concurrency();
+  const Index nb = bonds.size(), elements = particles.size() + static_cast<Index>(nbr.size()) + nb;
+  // one stretch a thread where the work is worth a team (as the passes' loops decide,
+  // backend::kParallelMin a thread), else one
+  const int ns = sweep_stretches > 0 ? sweep_stretches
+                                     : (elements >= backend::kParallelMin * sweep_threads_ ? sweep_threads_ : 1);
+  const Index nblk = (particles.size() + kernels::kSensorBlock - 1) / kernels::kSensorBlock;
+  // refit the blocks' cost factors to the time per unit of estimate each stretch took
+  if (sweep_cost_.size() != static_cast<std::size_t>(nblk)) sweep_cost_.assign(static_cast<std::size_t>(nblk), 1.0);
+  if (sweep_steps_ >= 32 && sweep_time_.size() == sweep_work_.size() && sweep_time_.size() > 1) {
+    const std::size_t k = sweep_time_.size();
+    std::vector<double> rate(k);
+    double mean = 0;
+    bool ok = true;
+    for (std::size_t s = 0; s < k; ++s) {
+      ok = ok && sweep_time_[s] > 0 && sweep_work_[s] > 0;
+      rate[s] = ok ? sweep_time_[s] / sweep_work_[s] : 1.0;
+      mean += rate[s] / static_cast<double>(k);
+    }
+    if (ok)
+      for (std::size_t s = 0; s < k; ++s)
+        for (Index blk = (sweep_cuts_[s] + kernels::kSensorBlock - 1) / kernels::kSensorBlock;
+             blk * kernels::kSensorBlock < sweep_cuts_[s + 1]; ++blk)
+          sweep_cost_[blk] *= rate[s] / mean;
+  }
+  const SweepPlanHost h = build_sweep_plan(particles.size(), off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr,
+                                           nb > 0 ? &bonds.j[0] : nullptr, ns, sweep_cost_);
+  sweep_work_ = h.stretch_work;
+  sweep_cuts_ = h.stretch_at;
+  sweep_time_.assign(h.stretch_work.size(), 0.0);
+  sweep_steps_ = 0;
+  sweep_.pair_end.assign(h.pair_end);
+  sweep_.bond_end.assign(h.bond_end);
+  sweep_.stretch_at.assign(h.stretch_at);
+  sweep_.stretch_pair.assign(h.stretch_pair);
+  sweep_.stretch_bond.assign(h.stretch_bond);
+  sweep_.deferred_blocks.assign(h.deferred_blocks);
+  sweep_.deferred.assign(h.deferred);
+  sweep_.broke.assign(std::vector<int>(h.stretch_at.size() - 1, 0));
+  sweep_.seconds.assign(std::vector<double>(h.stretch_at.size() - 1, 0.0));
+}
+
+kernels::SweepPlan Simulation::sweep_plan() {
+  // the stretches' times since the plan: plan again when they drifted apart by more than
+  // 3 % (a few hundred steps after a build, on a machine whose cores differ, in a bed whose
+  // contacts move), or when the thread count changed
+  bool again = sweep_threads_ != backend::concurrency();
+  if (!again && sweep_time_.size() > 1 && sweep_steps_ >= 256) {
+    const auto [lo, hi] = std::minmax_element(sweep_time_.begin(), sweep_time_.end());
+    again = *hi > 1.03 * *lo;
+    if (!again) {
+      std::fill(sweep_time_.begin(), sweep_time_.end(), 0.0);
+      sweep_steps_ = 0;
+    }
+  }
+  if (again) {
+    pair_off_.to_host();
+    pj_.to_host();
+    plan_sweep(pair_off_.to_vector(), pj_.to_vector());
+  }
+  kernels::SweepPlan s;
+  s.pair_end = sweep_.pair_end.span();
+  s.bond_end = sweep_.bond_end.span();
+  s.stretch_at = sweep_.stretch_at.span();
+  s.stretch_pair = sweep_.stretch_pair.span();
+  s.stretch_bond = sweep_.stretch_bond.span();
+  s.deferred = sweep_.deferred.span();
+  s.deferred_blocks = sweep_.deferred_blocks.span();
+  s.broke = sweep_.broke.span();
+  s.seconds = sweep_.seconds.span();
+  return s;
 }
 
 void Simulation::build_geometry_candidates() {
@@ -319,17 +390,102 @@ kernels::GeomView Simulation::geom_view() {
   return gv;
 }
 
-void build_sweep_plan(Index n, const std::vector<Index>& pair_off, Index nbonds, const int* bond_i, const int* bond_j,
-                      std::vector<Index>& pair_end, std::vector<Index>& bond_end) {
-  const Index S = kernels::kSensorBlock, nblk = (n + S - 1) / S;
-  pair_end.assign(static_cast<std::size_t>(nblk), 0);
-  bond_end.assign(static_cast<std::size_t>(nblk), 0);
-  for (Index blk = 0; blk < nblk; ++blk) pair_end[blk] = pair_off[std::min(n, (blk + 1) * S)];
+SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j,
+                               Index nbonds, const int* bond_i, const int* bond_j, int stretches,
+                               const std::vector<double>& cost) {
+  const Index S = kernels::kSensorBlock, nblk = (n + S - 1) / S, A = kernels::kStretchAlign;
+  const Index np = static_cast<Index>(pair_j.size());
+  SweepPlanHost h;
+  // per particle: 1 + the last bond whose lower-numbered particle is at most it (a running
+  // maximum), and the bonds whose lower-numbered particle it is
+  std::vector<Index> bond_upto(static_cast<std::size_t>(n), 0), own_bonds(static_cast<std::size_t>(n), 0);
   for (Index m = 0; m < nbonds; ++m) {
-    const Index blk = std::min(bond_i[m], bond_j[m]) / S;
-    bond_end[blk] = std::max(bond_end[blk], m + 1);
+    const Index k = std::min(bond_i[m], bond_j[m]);
+    bond_upto[k] = std::max(bond_upto[k], m + 1);
+    ++own_bonds[k];
   }
-  for (Index blk = 1; blk < nblk; ++blk) bond_end[blk] = std::max(bond_end[blk], bond_end[blk - 1]);
+  for (Index k = 1; k < n; ++k) bond_upto[k] = std::max(bond_upto[k], bond_upto[k - 1]);
+  const auto bonds_before = [&](Index k) { return k > 0 ? bond_upto[k - 1] : Index{0}; };   // particles < k
+  h.pair_end.assign(static_cast<std::size_t>(nblk), 0);
+  h.bond_end.assign(static_cast<std::size_t>(nblk), 0);
+  for (Index blk = 0; blk < nblk; ++blk) {
+    h.pair_end[blk] = pair_off[std::min(n, (blk + 1) * S)];
+    h.bond_end[blk] = bonds_before(std::min(n, (blk + 1) * S));
+  }
+  const Index ns = std::max<Index>(1, std::min<Index>(stretches, nblk));
+  const auto factor = [&](Index k) { return cost.size() == static_cast<std::size_t>(nblk) ? cost[k / S] : 1.0; };
+  const auto up = [A](Index m, Index total) { return std::min(total, (m + A - 1) / A * A); };
+  // the stretches' ranges and deferred blocks for the particle cuts in h.stretch_at
+  const auto complete = [&]() {
+    h.stretch_pair.assign(1, 0);
+    h.stretch_bond.assign(1, 0);
+    for (Index s = 1; s <= ns; ++s) {
+      h.stretch_pair.push_back(s == ns ? np : up(pair_off[h.stretch_at[s]], np));
+      h.stretch_bond.push_back(s == ns ? nbonds : up(bonds_before(h.stretch_at[s]), nbonds));
+    }
+    // deferred: a block that a cut passes through, and a block outside a stretch that one
+    // of the stretch's pairs or bonds involves
+    h.deferred.assign(static_cast<std::size_t>(nblk), 0);
+    if (ns == 1) return;
+    std::vector<Index> stretch_of(static_cast<std::size_t>(n));
+    for (Index s = 0; s < ns; ++s) {
+      for (Index k = h.stretch_at[s]; k < h.stretch_at[s + 1]; ++k) stretch_of[k] = s;
+      if (s > 0 && h.stretch_at[s] % S != 0) h.deferred[h.stretch_at[s] / S] = 1;
+    }
+    const auto mark = [&](Index s, Index k) {
+      if (stretch_of[k] != s) h.deferred[k / S] = 1;
+    };
+    Index row = 0;
+    for (Index s = 0; s < ns; ++s) {
+      for (Index e = h.stretch_pair[s]; e < h.stretch_pair[s + 1]; ++e) {
+        while (pair_off[row + 1] <= e) ++row;
+        mark(s, row);
+        mark(s, pair_j[e]);
+      }
+      for (Index m = h.stretch_bond[s]; m < h.stretch_bond[s + 1]; ++m) {
+        mark(s, bond_i[m]);
+        mark(s, bond_j[m]);
+      }
+    }
+  };
+  // even shares of the work (a particle's pairs and bonds, and its final pass as 3 of them
+  // unless its block is deferred, each times its block's cost factor), cut between any two
+  // particles: cut, see which blocks the cuts defer, cut again without their final passes;
+  // the cuts whose largest stretch is the smallest are kept
+  std::vector<unsigned char> deferred(static_cast<std::size_t>(nblk), 0);
+  SweepPlanHost best;
+  double best_max = std::numeric_limits<double>::infinity();
+  for (int round = 0; round < 4; ++round) {
+    std::vector<double> work(static_cast<std::size_t>(n + 1), 0.0);
+    for (Index k = 0; k < n; ++k)
+      work[k + 1] = work[k] + factor(k) * (static_cast<double>(pair_off[k + 1] - pair_off[k] + own_bonds[k]) +
+                                           (deferred[k / S] ? 0.0 : 3.0));
+    h.stretch_at.assign(1, 0);
+    for (Index s = 1; s < ns; ++s) {
+      const double target = work[n] * static_cast<double>(s) / static_cast<double>(ns);
+      const Index lo = h.stretch_at.back() + 1;
+      Index k = std::lower_bound(work.begin() + lo, work.begin() + (n - (ns - s)), target) - work.begin();
+      if (k - 1 >= lo && target - work[k - 1] < work[k] - target) --k;
+      h.stretch_at.push_back(k);
+    }
+    h.stretch_at.push_back(n);
+    complete();
+    double most = 0;
+    h.stretch_work.assign(static_cast<std::size_t>(ns), 0.0);
+    for (Index s = 0; s < ns; ++s) {
+      for (Index k = h.stretch_at[s]; k < h.stretch_at[s + 1]; ++k)
+        h.stretch_work[s] += factor(k) * (static_cast<double>(pair_off[k + 1] - pair_off[k] + own_bonds[k]) +
+                                          (h.deferred[k / S] ? 0.0 : 3.0));
+      most = std::max(most, h.stretch_work[s]);
+    }
+    if (most < best_max) { best_max = most; best = h; }
+    if (ns == 1 || h.deferred == deferred) break;
+    deferred = h.deferred;
+  }
+  h = best;
+  for (Index blk = 0; blk < nblk; ++blk)
+    if (h.deferred[blk]) h.deferred_blocks.push_back(blk);
+  return h;
 }
 
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
@@ -537,11 +693,16 @@ void Simulation::step(bool read_after) {
   const kernels::Finish mode = read_after ? kernels::Finish::Kick : kernels::Finish::KickStart;
   double fin = 0;
   bool broke = false;
-  if (sweep && backend::concurrency() == 1 && backend::host_execution()) {
-    const kernels::SweepPlan plan{sweep_pair_end_.span(), sweep_bond_end_.span()};
+  if (sweep && backend::host_execution()) {
+    const kernels::SweepPlan plan = sweep_plan();
     fin = kernels::sweep_step<kernels::HertzMindlinLaw, kernels::BondV2Law>(
         p, c, tab, b, bo, incidence_view(), geom_view(), settings.gravity, dt_, scheme, settings.max_speed, mode,
         x_ref_.span(), bad_blk_.span(), plan, broke);
+    if (sweep_time_.size() > 1) {
+      sweep_.seconds.to_host();
+      for (std::size_t s = 0; s < sweep_time_.size(); ++s) sweep_time_[s] += sweep_.seconds.host()[s];
+      ++sweep_steps_;
+    }
     if (G > 0) sum_geometry_forces();
     phase_.sweep += clock.lap();
   } else {
@@ -598,7 +759,12 @@ Simulation::Split Simulation::thread_split() const {
       for (int k = 0; k < b.threads(); ++k) v.push_back(b.share(k));
     return v;
   };
-  return Split{shares(balance_[1]), shares(balance_[2]), shares(balance_[3])};
+  Split s{shares(balance_[1]), shares(balance_[2]), shares(balance_[3]), {}};
+  const double n = static_cast<double>(particles.size());
+  if (sweep_cuts_.size() > 2 && n > 0)
+    for (std::size_t k = 0; k + 1 < sweep_cuts_.size(); ++k)
+      s.sweep.push_back(static_cast<double>(sweep_cuts_[k + 1] - sweep_cuts_[k]) / n);
+  return s;
 }
 
 Index Simulation::touching_pairs() {
@@ -621,7 +787,9 @@ std::size_t Simulation::bytes() const {
          pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + load_off_.bytes() +
          load_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
          geo_idx_.bytes() + geo_shear_.bytes() +
-         geo_pf_.bytes() + bad_blk_.bytes();
+         geo_pf_.bytes() + bad_blk_.bytes() + sweep_.pair_end.bytes() + sweep_.bond_end.bytes() +
+         sweep_.stretch_at.bytes() + sweep_.stretch_pair.bytes() + sweep_.stretch_bond.bytes() +
+         sweep_.deferred_blocks.bytes() + sweep_.deferred.bytes() + sweep_.broke.bytes() + sweep_.seconds.bytes();
 }
 
 std::vector<std::pair<int, int>> Simulation::candidate_list() {

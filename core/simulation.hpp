@@ -98,17 +98,29 @@ struct TimeStepInfo {
 /// its pairs as first (row i of the half list: pair_off, n + 1 offsets), its pairs as
 /// second (pair_j: the second particle of each pair), both in pair order, then its bonds
 /// (bond_i, bond_j of nbonds bonds) in bond order. off: n + 1 offsets into load.
-/// sweep_step's plan (kernels::SweepPlan), per sensor block of n particles: the pairs up to
-/// pair_off at the block's end and the bonds up to 1 + the last bond whose lower-numbered
-/// particle lies before the block's end (a running maximum: any bond order is planned
-/// right; bonds in the order of their first particle, as the contact search creates them,
-/// are computed a block at a time).
-void build_sweep_plan(Index n, const std::vector<Index>& pair_off, Index nbonds, const int* bond_i, const int* bond_j,
-                      std::vector<Index>& pair_end, std::vector<Index>& bond_end);
-
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
                      const int* bond_i, const int* bond_j, std::vector<Index>& off,
                      std::vector<kernels::LoadEntry>& load);
+
+/// sweep_step's plan (kernels::SweepPlan) on the host, per sensor block of n particles.
+struct SweepPlanHost {
+  std::vector<Index> pair_end, bond_end, stretch_at, stretch_pair, stretch_bond, deferred_blocks;
+  std::vector<unsigned char> deferred;
+  std::vector<double> stretch_work;   ///< the estimate of each stretch's work the cut balanced
+};
+/// The plan for `stretches` stretches (at most one per block) of the pairs (CSR rows
+/// pair_off of the first particles, pair_j the second ones) and bonds. Per block: the pairs
+/// up to pair_off at its end, the bonds up to 1 + the last bond whose lower-numbered
+/// particle lies before its end (a running maximum: any bond order is planned right; bonds
+/// in the order of their first particle, as the contact search creates them, are computed
+/// a block at a time). The stretches cut the particles (between any two) by an estimate of
+/// their work (a particle's final pass as 3 pairs or bonds), their pairs and bonds at the
+/// cuts rounded up to kernels::kStretchAlign; a block is deferred where a cut passes
+/// through it or a pair or bond another stretch computes involves one of its particles. cost: per block, a factor on its estimate (the
+/// time per unit of work its stretch took, measured; empty: 1).
+SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j,
+                               Index nbonds, const int* bond_i, const int* bond_j, int stretches,
+                               const std::vector<double>& cost = {});
 
 class Simulation {
  public:
@@ -117,10 +129,13 @@ class Simulation {
   Tables tables;
   std::vector<Geometry> geometries;
   Settings settings;
-  /// Whether a step on one host thread takes the pairs, bonds and the final pass in one
-  /// sweep over the particles (kernels::sweep_step, bitwise the three passes' results);
-  /// false: the three passes, as on more threads (the tests compare the two).
+  /// Whether a step on the host takes the pairs, bonds and the final pass in one sweep over
+  /// the particles, a stretch of them a thread (kernels::sweep_step, bitwise the three
+  /// passes' results); false: the three passes (the tests compare the two).
   bool sweep = true;
+  /// The sweep's stretches: 0, one a thread (the tests ask for others; the results are the
+  /// same whatever the count).
+  int sweep_stretches = 0;
 
   /// Computes dt (or checks a given one against the bound: std::invalid_argument),
   /// copies to the execution space and builds the neighbour list. Call once before step().
@@ -156,7 +171,8 @@ class Simulation {
   const PhaseTimes& phase_times() const { return phase_; }
   /// The current split among the threads of the pair, bond and finish loops (shares of
   /// each loop's range; empty below 2 threads or before a loop ran in parallel).
-  struct Split { std::vector<double> pairs, bonds, finish; };
+  /// sweep: each stretch's share of the particles (the sweep's split; empty with one).
+  struct Split { std::vector<double> pairs, bonds, finish, sweep; };
   Split thread_split() const;
   Index candidate_pairs() const { return pairs_n_; }
   /// Pairs in contact at the last step.
@@ -201,7 +217,23 @@ class Simulation {
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
-  Array<Index> sweep_pair_end_, sweep_bond_end_;   ///< kernels::SweepPlan
+  /// kernels::SweepPlan's arrays, planned for sweep_threads_ stretches (one a thread)
+  struct SweepArrays {
+    Array<Index> pair_end, bond_end, stretch_at, stretch_pair, stretch_bond, deferred_blocks;
+    Array<unsigned char> deferred;
+    Array<int> broke;
+    Array<double> seconds;
+  } sweep_;
+  int sweep_threads_ = 0;
+  /// The stretches' balance: per block, the factor on its work estimate (the measured time
+  /// per unit of its stretch's estimate, refitted at each plan); per stretch, the estimate
+  /// the plan balanced and the time its thread took over the steps since.
+  std::vector<double> sweep_cost_, sweep_work_, sweep_time_;
+  std::vector<Index> sweep_cuts_;
+  Index sweep_steps_ = 0;
+  /// Plans the sweep for the current thread count from the pair rows off, nbr (the host's).
+  void plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr);
+  kernels::SweepPlan sweep_plan();
   Array<kernels::LoadEntry> load_;
   Array<Vec3> x_ref_;
   Array<Index> bad_blk_;        // per sensor block: 1 + the last particle that went wrong

@@ -817,34 +817,49 @@ CULM_INLINE int bond_range(const ParticleView& p, const BondView& b, double dt, 
   return broke;
 }
 
-/// What sweep_step computes before it finishes each sensor block: the pairs [0,
-/// pair_end(blk)) and the bonds [0, bond_end(blk)), every pair and bond that involves a
-/// particle of blocks 0..blk, and none that involves a particle of an earlier block for
-/// the first time (culm::build_sweep_plan).
+/// Where a sweep stretch's ranges of pairs and bonds begin and end: at multiples of 8, so
+/// that the batches of every width (1, 2, 4, 8 lanes) tile them and none straddles two
+/// stretches.
+constexpr Index kStretchAlign = 8;
+static_assert(kStretchAlign % math::kLanes == 0, "a stretch's ranges hold whole batches of the build's width");
+
+/// sweep_step's plan (culm::build_sweep_plan). Per sensor block: the pairs [0,
+/// pair_end(blk)) and bonds [0, bond_end(blk)) cover every pair and bond that involves a
+/// particle of blocks 0..blk, and no pair or bond after them involves a particle before the
+/// block's end. The particles are cut into stretches, one a thread: stretch s sweeps the
+/// blocks of its particles [stretch_at(s), stretch_at(s + 1)) and computes the pairs
+/// [stretch_pair(s), stretch_pair(s + 1)) and bonds [stretch_bond(s), stretch_bond(s + 1))
+/// (multiples of kStretchAlign). A block that a cut passes through, or that a pair or bond
+/// of another stretch involves, is deferred: it is finished after every stretch is done
+/// (deferred_blocks).
 struct SweepPlan {
   Span<Index> pair_end;   ///< per sensor block: pair_off at the block's end (rows of first particles before it)
-  Span<Index> bond_end;   ///< per sensor block: 1 + the last bond whose first-numbered particle lies before its end
+  Span<Index> bond_end;   ///< per sensor block: 1 + the last bond whose lower-numbered particle lies before its end
+  Span<Index> stretch_at, stretch_pair, stretch_bond;   ///< stretches + 1 boundaries each (particles, pairs, bonds)
+  Span<unsigned char> deferred;   ///< per sensor block: 1 = finished after the stretches
+  Span<Index> deferred_blocks;    ///< the deferred blocks, in order
+  Span<int> broke;                ///< per stretch: whether a bond broke (scratch)
+  Span<double> seconds;           ///< per stretch: the time its thread took in the last step (with 2 or more)
+  Index stretches() const { return stretch_at.n - 1; }
 };
 
-/// Steps 3 to 7 in one pass over the sensor blocks, in the calling thread: for each block,
-/// the pairs and bonds its particles still wait for (plan), then finish_step's work on the
-/// block. Each pair, bond and particle gets exactly the arithmetic of compute_pair_contacts,
+/// Steps 3 to 7 in one pass over the sensor blocks, a stretch of them per thread: for each
+/// block, the pairs and bonds of the stretch its particles still wait for (plan), then
+/// finish_step's work on the block, unless it is deferred; then the deferred blocks. Each
+/// pair, bond and particle gets exactly the arithmetic of compute_pair_contacts,
 /// compute_bonds and finish_step one after another, in the same order, so the results are
-/// bitwise theirs (tests/test_sweep.cpp); a pair or bond is computed before any of its
-/// particles moves on (the plan), while the loads it wrote are still in the cache. What the
-/// three passes read and write twice from memory (the particles' state and the loads,
-/// 0.9 MB for tube12x100, more than the L2) is read once. Returns finish_step's value;
-/// broke: whether a bond broke.
+/// bitwise theirs whatever the stretches (tests/test_determinism.cpp); a pair or bond is
+/// computed before any of its particles moves on, while the loads it wrote are still in
+/// the cache. What the three passes read and write twice from memory (the particles'
+/// state and the loads, 1 MB for tube12x100, about the L2) is read once, and the threads
+/// meet twice a step instead of three times. Host execution spaces only (the kernels are
+/// called on the arrays directly). Returns finish_step's value; broke: whether a bond broke.
 template <class Law, class BondLaw, int W = math::kLanes>
 double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab, const BondView& b, BondOptions opt,
                   const IncidenceView& inc, const GeomView& gv, Vec3 gravity, double dt, Scheme scheme,
                   double vmax, Finish mode, Span<Vec3> tip_ref, Span<Index> bad, const SweepPlan& plan,
                   bool& broke) {
-  const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
   const double vmax2 = vmax * vmax;
-  double m = 0;
-  int brk = 0;
-  Index pdone = 0, bdone = 0;
   const auto pairs = [&](Index m0, Index m1) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
@@ -863,24 +878,21 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
     if (c.capsules) pair_range<Law, W, true>(p, c, tab, dt, m0, m1);
     else pair_range<Law, W, false>(p, c, tab, dt, m0, m1);
   };
-  const auto bonds = [&](Index m0, Index m1) {
+  const auto bonds = [&](Index m0, Index m1) -> int {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
       if constexpr (std::is_same_v<BondLaw, BondV2Law>)
-        if (math::takes_avx512()) {
-          brk |= culm_avx512_bond_range_v2(&p, &b, dt, &opt, m0, m1);
-          return;
-        }
+        if (math::takes_avx512()) return culm_avx512_bond_range_v2(&p, &b, dt, &opt, m0, m1);
 #endif
-      if (math::takes_wide_registers()) brk |= [&]() CULM_TARGET_AVX2_WIDE { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
-      else brk |= [&]() CULM_TARGET_AVX2 { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
-      return;
+      if (math::takes_wide_registers())
+        return [&]() CULM_TARGET_AVX2_WIDE { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
+      return [&]() CULM_TARGET_AVX2 { return bond_range<BondLaw, 4>(p, b, dt, opt, m0, m1); }();
     }
 #endif
-    brk |= bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
+    return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
-  const auto finish = [&](Index blk) {
+  const auto finish = [&](Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
       if (math::takes_wide_registers())
@@ -896,12 +908,40 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
   };
-  for (Index blk = 0; blk < nb; ++blk) {
-    const Index pe = plan.pair_end(blk), be = plan.bond_end(blk);
-    if (pe > pdone) { pairs(pdone, pe); pdone = pe; }
-    if (be > bdone) { bonds(bdone, be); bdone = be; }
-    finish(blk);
+  // stretch s, in the calling thread: its blocks in order, each after the stretch's pairs
+  // and bonds it waits for; the rest of the stretch's ranges at the end
+  const auto stretch = [&](Index s, double& m) {
+    const double t0 = plan.stretches() > 1 ? backend::wall_seconds() : 0.0;
+    const Index p0 = plan.stretch_pair(s), p1 = plan.stretch_pair(s + 1);
+    const Index b0 = plan.stretch_bond(s), b1 = plan.stretch_bond(s + 1);
+    Index pdone = p0, bdone = b0;
+    int brk = 0;
+    const Index blk_end = (plan.stretch_at(s + 1) + kSensorBlock - 1) / kSensorBlock;
+    for (Index blk = plan.stretch_at(s) / kSensorBlock; blk < blk_end; ++blk) {
+      const Index pe = std::min(std::max(plan.pair_end(blk), p0), p1);
+      const Index be = std::min(std::max(plan.bond_end(blk), b0), b1);
+      if (pe > pdone) { pairs(pdone, pe); pdone = pe; }
+      if (be > bdone) { brk |= bonds(bdone, be); bdone = be; }
+      if (!plan.deferred(blk)) finish(blk, m);
+    }
+    if (p1 > pdone) pairs(pdone, p1);
+    if (b1 > bdone) brk |= bonds(bdone, b1);
+    plan.broke(s) = brk;
+    if (plan.stretches() > 1) plan.seconds(s) = backend::wall_seconds() - t0;
+  };
+  const Index ns = plan.stretches();
+  double m = 0;
+  if (ns == 1) {
+    stretch(0, m);
+  } else {
+    // the stretches, then the deferred blocks: one team, one barrier between
+    backend::parallel_max_then(
+        "culm::sweep", ns, [&](Index s, double& acc) { stretch(s, acc); }, plan.deferred_blocks.n,
+        [&](Index e, double& acc) { finish(plan.deferred_blocks(e), acc); }, backend::Max<double>(m));
+    m = std::max(m, 0.0);
   }
+  int brk = 0;
+  for (Index s = 0; s < ns; ++s) brk |= plan.broke(s);
   broke = brk != 0;
   return m;
 }

@@ -5,6 +5,8 @@
 // gives the three passes' state bitwise.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <random>
@@ -45,7 +47,7 @@ bool same(const V& a, const V& b) {
 /// fuse the next step's start into their last pass (Simulation::step(false)). bonded: bonds
 /// between all neighbours within the creation rule (weak: some break). sweep: whether a
 /// one-thread step may take sweep_step (Simulation::sweep).
-State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true) {
+State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
   const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
@@ -77,6 +79,7 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false, bo
     sim.create_bonds_by_contact(1.1);
   }
   sim.sweep = sweep;
+  sim.sweep_stretches = stretches;
   sim.initialize();
   State s;
   s.bonds = sim.bonds.size();
@@ -115,6 +118,7 @@ TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bi
   const State a = settle(1, steps);
   const State b = settle(2, steps);
   const State c = settle(2, steps);
+  const State d = settle(2, steps, 1, false, false);   // the three passes, on 2 threads
   INFO("rebuilds " << a.rebuilds << ", candidate pairs " << a.pairs << ", max touching " << a.touching);
   // the run exercised what can break determinism: parallel loops (n >= kParallelMin),
   // contacts, and neighbour rebuilds
@@ -131,10 +135,14 @@ TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bi
   CHECK(same(b.v, c.v));
   CHECK(same(b.q, c.q));
   CHECK(same(b.w, c.w));
-  // the 2-thread runs split their loops by the load balance, refitted while they ran
+  CHECK(same(a.x, d.x));
+  CHECK(same(a.v, d.v));
+  CHECK(same(a.q, d.q));
+  CHECK(same(a.w, d.w));
+  // the 2-thread passes split their loops by the load balance, refitted while they ran
   CHECK(a.split_pairs.empty());
   if (CULM_BACKEND_ID == CULM_BACKEND_OPENMP) {
-    for (const std::vector<double>* sp : {&b.split_pairs, &b.split_finish}) {
+    for (const std::vector<double>* sp : {&d.split_pairs, &d.split_finish}) {
       REQUIRE(sp->size() == 2);
       CHECK((*sp)[0] + (*sp)[1] == Approx(1.0).margin(1e-12));
       CHECK((*sp)[0] > 0.05);
@@ -175,72 +183,130 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
   }
 }
 
-// kernels::sweep_step: on one thread, the pairs, the bonds and the final pass run as one
-// sweep over the sensor blocks (each block after the pairs and bonds its particles wait
-// for). Each element gets the three passes' arithmetic in their order, so the state, the
-// bonds' loads and the wall forces are bitwise those of the three passes, on every
+// kernels::sweep_step: the pairs, the bonds and the final pass run as one sweep over the
+// sensor blocks (each block after the pairs and bonds its particles wait for), a stretch of
+// blocks a thread, the blocks that another stretch's pairs or bonds involve after all
+// stretches. Each element gets the three passes' arithmetic in their order, so the state,
+// the bonds' loads and the wall forces are bitwise those of the three passes, whatever the
+// stretches (1, 2, 5, 13 of the 2520 elements' 40 blocks), on 1 and 2 threads, and on every
 // dispatch path (lanes 1 to 8, the AVX-512 object's bonds and capsule pairs).
-TEST_CASE("the one-thread sweep (pairs, bonds, final pass per block) gives the bitwise state of the three passes, "
-          "with contacts, walls, bonds (some breaking) and rebuilds, on every dispatch path",
+TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gives the bitwise state of the three "
+          "passes, with contacts, walls, bonds (some breaking) and rebuilds, on every dispatch path",
           "[determinism]") {
   for (bool bonded : {false, true}) {
     const int steps = bonded ? 300 : 120;
     const std::string paths = T::on_each_dispatch([&] {
-      const State a = settle(1, steps, 1, bonded, true);
-      const State b = settle(1, steps, 1, bonded, false);
-      const State c = settle(1, steps, 7, bonded, true);
-      INFO((bonded ? "bonded" : "unbonded") << ": rebuilds " << a.rebuilds << ", max touching " << a.touching
-           << ", bonds " << a.bonds << ", broken " << a.broken << ", lanes " << math::dispatch_lanes());
-      // the sweep ran where asked, the passes where not
-      CHECK(a.sweep_s > 0);
-      CHECK(a.passes_s == 0);
-      CHECK(b.sweep_s == 0);
-      CHECK(b.passes_s > 0);
-      CHECK(a.rebuilds >= 2);
-      if (!bonded) CHECK(a.touching > 100);
-      if (bonded) {
-        CHECK(a.broken > 10);
-        CHECK(a.broken == b.broken);
-        CHECK(same(a.bond_fn, b.bond_fn));
-        CHECK(same(a.bond_fn, c.bond_fn));
+      const State ref = settle(1, steps, 1, bonded, false);
+      CHECK(ref.sweep_s == 0);
+      CHECK(ref.passes_s > 0);
+      CHECK(ref.rebuilds >= 2);
+      if (!bonded) CHECK(ref.touching > 100);
+      if (bonded) CHECK(ref.broken > 10);
+      // {threads, stretches, read every}: one stretch, one a thread, more than threads (on
+      // 1 and on 2), with the fused start
+      const int combos[4][3] = {{1, 1, 1}, {2, 2, 7}, {2, 13, 1}, {1, 5, 7}};
+      for (const auto& combo : combos) {
+        const int threads = combo[0], stretches = combo[1], read_every = combo[2];
+        const State a = settle(threads, steps, read_every, bonded, true, stretches);
+        INFO((bonded ? "bonded" : "unbonded") << ", " << threads << " thread(s), " << stretches
+             << " stretch(es), read every " << read_every << " steps, lanes " << math::dispatch_lanes());
+        // the sweep ran, the passes did not
+        CHECK(a.sweep_s > 0);
+        CHECK(a.passes_s == 0);
+        CHECK(a.broken == ref.broken);
+        CHECK(same(a.bond_fn, ref.bond_fn));
+        CHECK(same(a.walls, ref.walls));
+        CHECK(same(a.x, ref.x));
+        CHECK(same(a.v, ref.v));
+        CHECK(same(a.q, ref.q));
+        CHECK(same(a.w, ref.w));
+        CHECK(same(a.L, ref.L));
       }
-      CHECK(same(a.walls, b.walls));
-      CHECK(same(a.x, b.x));
-      CHECK(same(a.v, b.v));
-      CHECK(same(a.q, b.q));
-      CHECK(same(a.w, b.w));
-      CHECK(same(a.L, b.L));
-      CHECK(same(a.x, c.x));
-      CHECK(same(a.v, c.v));
-      CHECK(same(a.w, c.w));
     });
-    std::printf("[sweep] %s bed, %d steps: sweep and three passes bitwise equal on paths %s\n",
-                bonded ? "bonded" : "unbonded", steps, paths.c_str());
+    std::printf("[sweep] %s bed, %d steps: the sweep (1, 2, 5, 13 stretches on 1 or 2 threads) and the three passes "
+                "bitwise equal on paths %s\n", bonded ? "bonded" : "unbonded", steps, paths.c_str());
   }
 }
 
 // build_sweep_plan: per sensor block, the pairs up to the block's row end and the bonds up
 // to the last one whose lower-numbered particle lies before the block's end, a running
-// maximum, so that bonds in any order are planned right.
-TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whose first particle is before it",
+// maximum, so that bonds in any order are planned right; stretches at multiples of 8 of
+// the pairs and bonds, and the blocks their elements reach in other stretches deferred.
+TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whose first particle is before it, "
+          "stretches and the blocks they defer",
           "[determinism]") {
   const Index S = kernels::kSensorBlock, n = 3 * S - 5;   // 3 blocks, the last short
   std::vector<Index> pair_off(static_cast<std::size_t>(n + 1));
-  for (Index i = 0; i <= n; ++i) pair_off[i] = 2 * i;   // two pairs a row
-  // bonds by lower particle: block 1, block 0, block 2, block 0, block 1
+  for (Index i = 0; i <= n; ++i) pair_off[i] = 2 * i;   // two pairs a row: (i, i + 1), (i, i + 2) within n
+  std::vector<int> pair_j;
+  for (Index i = 0; i < n; ++i) {
+    pair_j.push_back(static_cast<int>(std::min(i + 1, n - 1)));
+    pair_j.push_back(static_cast<int>(std::min(i + 2, n - 1)));
+  }
+  // bonds by lower particle: block 1, block 0, block 2, block 0, block 0 (with block 1)
   const std::vector<int> bi{int(S + 3), 5, int(2 * S), int(S - 1), int(2 * S - 1)};
-  const std::vector<int> bj{int(S + 4), 1, int(2 * S + 1), int(S), 7};   // bond 4: lower particle 7 (block 0)
-  std::vector<Index> pe, be;
-  build_sweep_plan(n, pair_off, 5, bi.data(), bj.data(), pe, be);
-  CHECK(pe == std::vector<Index>{2 * S, 4 * S, 2 * n});
-  // block 0: bonds 1, 3, 4 (the last: 4, so 0..4); block 1: bond 0, and all before;
-  // block 2: bond 2
-  CHECK(be == std::vector<Index>{5, 5, 5});
+  const std::vector<int> bj{int(S + 4), 1, int(2 * S + 1), int(S), 7};
+  SweepPlanHost h = build_sweep_plan(n, pair_off, pair_j, 5, bi.data(), bj.data(), 1);
+  CHECK(h.pair_end == std::vector<Index>{2 * S, 4 * S, 2 * n});
+  // block 0: bonds 1, 3, 4 (the last: 4, so 0..4); blocks 1, 2: nothing later
+  CHECK(h.bond_end == std::vector<Index>{5, 5, 5});
+  CHECK(h.stretch_at == std::vector<Index>{0, n});
+  CHECK(h.stretch_pair == std::vector<Index>{0, 2 * n});
+  CHECK(h.stretch_bond == std::vector<Index>{0, 5});
+  CHECK(h.deferred_blocks.empty());
   const std::vector<int> bi2{5, int(S + 3), int(2 * S)}, bj2{1, int(S + 4), int(2 * S + 1)};
-  build_sweep_plan(n, pair_off, 3, bi2.data(), bj2.data(), pe, be);
-  CHECK(be == std::vector<Index>{1, 2, 3});
-  build_sweep_plan(n, pair_off, 0, nullptr, nullptr, pe, be);
-  CHECK(be == std::vector<Index>{0, 0, 0});
+  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 1);
+  CHECK(h.bond_end == std::vector<Index>{1, 2, 3});
+  // three stretches: cuts between particles at even shares of the work (2 pairs and 3 for
+  // the final pass a particle; the deferred blocks' final passes left out), the pairs and
+  // bonds of each at the cuts rounded up to 8
+  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 3);
+  REQUIRE(h.stretch_at.size() == 4);
+  CHECK(h.stretch_at.front() == 0);
+  CHECK(h.stretch_at.back() == n);
+  for (std::size_t s = 1; s < 3; ++s) {
+    INFO("cut " << s << " at particle " << h.stretch_at[s]);
+    CHECK(h.stretch_at[s] > h.stretch_at[s - 1]);
+    CHECK(std::abs(static_cast<double>(h.stretch_at[s]) - static_cast<double>(s * n) / 3.0) < 0.1 * n);
+    CHECK(h.stretch_pair[s] == std::min<Index>(2 * n, (pair_off[h.stretch_at[s]] + 7) / 8 * 8));
+    // the bonds whose lower particle lies before the cut, rounded up (at most 3)
+    Index before = 0;
+    for (Index m = 0; m < 3; ++m)
+      if (std::min(bi2[m], bj2[m]) < h.stretch_at[s]) before = m + 1;
+    CHECK(h.stretch_bond[s] == std::min<Index>(3, (before + 7) / 8 * 8));
+  }
+  CHECK(h.stretch_pair.front() == 0);
+  CHECK(h.stretch_pair.back() == 2 * n);
+  CHECK(h.stretch_bond.back() == 3);
+  // deferred: each block a cut passes through, and each block outside a stretch that one of
+  // its pairs or bonds involves; no other
+  std::vector<unsigned char> want(3, 0);
+  const auto stretch_of = [&](Index k) {
+    Index s = 0;
+    while (k >= h.stretch_at[s + 1]) ++s;
+    return s;
+  };
+  for (std::size_t s = 1; s < 3; ++s)
+    if (h.stretch_at[s] % S != 0) want[h.stretch_at[s] / S] = 1;
+  for (Index s = 0; s < 3; ++s) {
+    for (Index e = h.stretch_pair[s]; e < h.stretch_pair[s + 1]; ++e) {
+      const Index i = e / 2, j = pair_j[e];
+      if (stretch_of(i) != s) want[i / S] = 1;
+      if (stretch_of(j) != s) want[j / S] = 1;
+    }
+    for (Index m = h.stretch_bond[s]; m < h.stretch_bond[s + 1]; ++m)
+      for (Index k : {Index(bi2[m]), Index(bj2[m])})
+        if (stretch_of(k) != s) want[k / S] = 1;
+  }
+  CHECK(h.deferred == want);
+  std::vector<Index> listed;
+  for (Index blk = 0; blk < 3; ++blk)
+    if (want[blk]) listed.push_back(blk);
+  CHECK(h.deferred_blocks == listed);
+  CHECK(!listed.empty());
+  h = build_sweep_plan(n, pair_off, pair_j, 0, nullptr, nullptr, 8);   // more stretches than blocks: one a block
+  CHECK(h.bond_end == std::vector<Index>{0, 0, 0});
+  CHECK(h.stretch_at.size() == 4);
 }
 
 TEST_CASE("kinetic_energy() after step(false) refuses: the particles are half a step ahead", "[determinism]") {
