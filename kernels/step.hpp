@@ -821,6 +821,9 @@ CULM_INLINE int bond_range(const ParticleView& p, const BondView& b, double dt, 
 /// that the batches of every width (1, 2, 4, 8 lanes) tile them and none straddles two
 /// stretches.
 constexpr Index kStretchAlign = 8;
+/// The least pairs and bonds the sweep computes before it finishes the blocks they complete
+/// (whole blocks: a chunk ends at the first block that reaches it).
+constexpr Index kSweepChunk = 1024;
 static_assert(kStretchAlign % math::kLanes == 0, "a stretch's ranges hold whole batches of the build's width");
 
 /// sweep_step's plan (culm::build_sweep_plan). Per sensor block: the pairs [0,
@@ -917,12 +920,17 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
     Index pdone = p0, bdone = b0;
     int brk = 0;
     const Index blk_end = (plan.stretch_at(s + 1) + kSensorBlock - 1) / kSensorBlock;
-    for (Index blk = plan.stretch_at(s) / kSensorBlock; blk < blk_end; ++blk) {
-      const Index pe = std::min(std::max(plan.pair_end(blk), p0), p1);
-      const Index be = std::min(std::max(plan.bond_end(blk), b0), b1);
+    // a chunk of blocks at a time: its pairs and bonds, then its blocks' final passes (each
+    // kernel's code stays in the instruction cache for kSweepChunk elements or more)
+    for (Index blk = plan.stretch_at(s) / kSensorBlock; blk < blk_end;) {
+      Index last = blk;
+      while (last + 1 < blk_end && plan.pair_end(last) + plan.bond_end(last) - pdone - bdone < kSweepChunk) ++last;
+      const Index pe = std::min(std::max(plan.pair_end(last), p0), p1);
+      const Index be = std::min(std::max(plan.bond_end(last), b0), b1);
       if (pe > pdone) { pairs(pdone, pe); pdone = pe; }
       if (be > bdone) { brk |= bonds(bdone, be); bdone = be; }
-      if (!plan.deferred(blk)) finish(blk, m);
+      for (; blk <= last; ++blk)
+        if (!plan.deferred(blk)) finish(blk, m);
     }
     if (p1 > pdone) pairs(pdone, p1);
     if (b1 > bdone) brk |= bonds(bdone, b1);
