@@ -846,16 +846,17 @@ struct SweepPlan {
   Index stretches() const { return stretch_at.n - 1; }
 };
 
-/// Steps 3 to 7 in one pass over the sensor blocks, a stretch of them per thread: for each
-/// block, the pairs and bonds of the stretch its particles still wait for (plan), then
-/// finish_step's work on the block, unless it is deferred; then the deferred blocks. Each
+/// Steps 3 to 7 in one pass over the sensor blocks, a stretch of them per thread, a chunk
+/// of blocks at a time: the pairs and bonds of the stretch that the chunk's particles still
+/// wait for (plan), then finish_step's work on each of its blocks that is not deferred;
+/// after every stretch, the deferred blocks. Each
 /// pair, bond and particle gets exactly the arithmetic of compute_pair_contacts,
 /// compute_bonds and finish_step one after another, in the same order, so the results are
 /// bitwise theirs whatever the stretches (tests/test_determinism.cpp); a pair or bond is
 /// computed before any of its particles moves on, while the loads it wrote are still in
 /// the cache. What the three passes read and write twice from memory (the particles'
-/// state and the loads, 1 MB for tube12x100, about the L2) is read once, and the threads
-/// meet twice a step instead of three times. Host execution spaces only (the kernels are
+/// state and the loads, 1 MB for tube12x100, about the L2) is read once, and a step is one
+/// parallel region with one barrier instead of three loops. Host execution spaces only (the kernels are
 /// called on the arrays directly). Returns finish_step's value; broke: whether a bond broke.
 template <class Law, class BondLaw, int W = math::kLanes>
 double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab, const BondView& b, BondOptions opt,
