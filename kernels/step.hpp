@@ -285,22 +285,23 @@ CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const I* idx) {
   return math::from_lanes<W>([&](int l) { return v(idx[l]); });
 }
 
-/// W candidate pairs at once (W = 1: one pair, R = double): the closest points of the two
-/// axes (the centres of two spheres; of the axis segments where either has a straight part,
-/// looked at only where c.capsules), the Hertz-Mindlin law at the contact point, the loads
-/// and history stored. Each lane computes what its pair alone would, bit for bit (the
-/// cases of the geometry are selections; tests/test_hertz.cpp compares widths). A batch
-/// with no touching pair does not load the velocities. Capsules: c.capsules (a separate
-/// copy for beds of spheres, which keep no segment values in registers).
+/// W candidate pairs at once (W = 1: one pair, R = double), the pairs k[0..W) (any
+/// pairs; the lanes of live, a bit each, are stored, the others are computed only): the
+/// closest points of the two axes (the centres of two spheres; of the axis segments where
+/// either has a straight part, looked at only where c.capsules), the Hertz-Mindlin law at
+/// the contact point, the loads and history stored. Each lane computes what its pair alone
+/// would, bit for bit, whichever pairs share its batch (the cases of the geometry are
+/// selections; tests/test_hertz.cpp compares widths). A batch with no touching pair does
+/// not load the velocities. Capsules: c.capsules (a separate copy for beds of spheres,
+/// which keep no segment values in registers).
 template <class Law, int W, bool Capsules>
-CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index batch) {
+CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const TableView& tab, double dt, const Index* k,
+                            int live) {
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
-  Index k[W];
   int I[W], J[W];
   for (int l = 0; l < W; ++l) {
-    k[l] = min(batch * W + l, c.n - 1);   // past the end: the last pair again, not stored
     I[l] = c.i(k[l]);
     J[l] = c.j(k[l]);
   }
@@ -333,7 +334,8 @@ CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const Tabl
     const R dist = sqrt(d2);
     const R overlap = rs - dist;
     const auto t = near & (overlap > R(0));
-    for (int l = 0; l < W; ++l) if (lane(t, l) && batch * W + l < c.n) touch |= 1 << l;
+    for (int l = 0; l < W; ++l) if (lane(t, l)) touch |= 1 << l;
+    touch &= live;
     if (touch) {
       V nrm = D / dist;
       // axes that meet (or concentric spheres): contact_of_closest's normal, lane by lane
@@ -399,11 +401,24 @@ CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const Tabl
   for (int l = 0; l < W; ++l) {
     const Index m = k[l];
     // a pair that was apart at the last step already holds zero loads and history
-    if ((touch >> l & 1) || batch * W + l >= c.n || !c.touching(m)) continue;
+    if ((touch >> l & 1) || !(live >> l & 1) || !c.touching(m)) continue;
     c.shear(m) = Vec3{0, 0, 0};
     c.touching(m) = 0;
     c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
   }
+}
+
+/// The W candidate pairs batch * W.. (pair_lanes); past the end, the last pair again
+/// (computed, not stored).
+template <class Law, int W, bool Capsules>
+CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index batch) {
+  Index k[W];
+  int live = 0;
+  for (int l = 0; l < W; ++l) {
+    k[l] = math::min(batch * W + l, c.n - 1);
+    if (batch * W + l < c.n) live |= 1 << l;
+  }
+  pair_lanes<Law, W, Capsules>(p, c, tab, dt, k, live);
 }
 
 template <class Law, int W, bool Capsules>
@@ -799,13 +814,66 @@ CULM_INLINE void batch_range(Index m0, Index m1, int W, Index& b0, Index& b1) {
   b0 = (m0 + W - 1) / W;
   b1 = (m1 + W - 1) / W;
 }
-/// Pair batches over the elements [m0, m1) (batch_range), in the calling thread.
+/// How many candidate pairs pair_range's touching pre-pass looks at before it computes
+/// the ones it kept.
+constexpr Index kPairScan = 256;
+/// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
+/// spheres, kPairScan at a time: a touching pre-pass, W pairs at a time, keeps the pairs
+/// whose spheres overlap and clears the others (as pair_lanes does a pair that is apart:
+/// zero loads and history), then pair_lanes computes the kept ones W at a time. In a loose
+/// bed most candidates are apart (settle-fall: 3 in 4 at the end), and a batch of the law
+/// then holds touching pairs only instead of one in four; each pair's arithmetic is the
+/// same in any batch, so the results are bitwise those of pair_batch over every batch
+/// (the passes' pair loop; tests/test_determinism.cpp compares them). Capsules: every
+/// batch as it comes (a bounding-sphere pre-pass kept nearly all of a packing's
+/// candidates and cost 1.5-3 %).
 template <class Law, int W, bool Capsules>
 CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index m0,
                             Index m1) {
+  using R = math::Real<W>;
+  using V = math::Vec3T<R>;
+  using namespace math;
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
-  for (Index batch = b0; batch < b1; ++batch) pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
+  if constexpr (Capsules) {
+    for (Index batch = b0; batch < b1; ++batch) pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
+    return;
+  }
+  const Index e1 = math::min(b1 * W, c.n);
+  Index kept[kPairScan];
+  for (Index s = b0 * W; s < e1; s += kPairScan) {
+    const Index se = math::min(s + kPairScan, e1);
+    int nk = 0;
+    for (Index m0l = s; m0l < se; m0l += W) {
+      Index k[W];
+      int I[W], J[W];
+      for (int l = 0; l < W; ++l) {
+        k[l] = math::min(m0l + l, se - 1);
+        I[l] = c.i(k[l]);
+        J[l] = c.j(k[l]);
+      }
+      const V D = gather_lanes<W>(p.x, J) - gather_lanes<W>(p.x, I);
+      const R reach = gather_lanes<W>(p.radius, I) + gather_lanes<W>(p.radius, J);
+      const auto near = !(norm2(D) >= reach * reach);
+      for (int l = 0; l < W; ++l) {
+        if (m0l + l >= se) break;
+        if (lane(near, l)) {
+          kept[nk++] = m0l + l;
+        } else if (c.touching(m0l + l)) {   // a pair that was apart already holds zeros
+          const Index m = m0l + l;
+          c.shear(m) = Vec3{0, 0, 0};
+          c.touching(m) = 0;
+          c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
+        }
+      }
+    }
+    for (int q = 0; q < nk; q += W) {
+      Index k[W];
+      const int n = math::min(W, nk - q);
+      for (int l = 0; l < W; ++l) k[l] = kept[q + math::min(l, n - 1)];
+      pair_lanes<Law, W, Capsules>(p, c, tab, dt, k, (1 << n) - 1);
+    }
+  }
 }
 /// Bond batches over [m0, m1) (batch_range), in the calling thread; whether a bond broke.
 template <class Law, int W>
