@@ -128,34 +128,53 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
     std::vector<Index> fill(start.begin(), start.end() - 1);
     for (Index k = 0; k < n; ++k) members[fill[cell_of[k]]++] = static_cast<int>(k);
   }
-  auto visit = [&](Index i, auto&& emit) {
+  // i's candidates j > i, in two steps: the bounding spheres of the 27 cells' members
+  // tested without a branch (a candidate's index is written always, and counted where
+  // it passes: half of the members fail j > i at random, which a branch mispredicts),
+  // then the few that pass against the capsules' segments and the exclusions
+  auto visit = [&](Index i, std::vector<int>& near, auto&& emit) {
     const long c = cell_of[i];
     const long cx = c % dims[0], cy = (c / dims[0]) % dims[1], cz = c / (dims[0] * dims[1]);
     const Vec3 xi = P.x[i];
     const double rbi = P.radius[i] + P.hl[i] + extra;
     const int wi = P.world[i];
-    const kernels::Segment si = kernels::capsule_segment(xi, rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
     // the three cells of a row along x are consecutive cells: one run of members each
     const long x0 = std::max(cx - 1, 0L), x1 = std::min(cx + 1, dims[0] - 1);
+    Index runs[9][2];
+    int nruns = 0;
+    std::size_t members_seen = 0;
     for (long dz = -1; dz <= 1; ++dz) {
       const long z = cz + dz; if (z < 0 || z >= dims[2]) continue;
       for (long dy = -1; dy <= 1; ++dy) {
         const long y = cy + dy; if (y < 0 || y >= dims[1]) continue;
         const long row = (z * dims[1] + y) * dims[0];
-        for (Index m = start[row + x0]; m < start[row + x1 + 1]; ++m) {
-          const int j = members[m];
-          if (j <= i || P.world[j] != wi) continue;
-          const double rc = rbi + P.radius[j] + P.hl[j];
-          if (norm2(P.x[j] - xi) >= rc * rc) continue;
-          if (P.hl[i] > 0 || P.hl[j] > 0) {
-            const kernels::Segment sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
-            const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
-            if (-g.overlap >= extra) continue;
-          }
-          if (excluded.has(i, j)) continue;
-          emit(j);
-        }
+        runs[nruns][0] = start[row + x0];
+        runs[nruns][1] = start[row + x1 + 1];
+        members_seen += static_cast<std::size_t>(runs[nruns][1] - runs[nruns][0]);
+        ++nruns;
       }
+    }
+    if (near.size() < members_seen) near.resize(members_seen);
+    std::size_t nn = 0;
+    for (int r = 0; r < nruns; ++r)
+      for (Index m = runs[r][0]; m < runs[r][1]; ++m) {
+        const int j = members[m];
+        const double rc = rbi + P.radius[j] + P.hl[j];
+        const bool keep = (j > i) & (P.world[j] == wi) & !(norm2(P.x[j] - xi) >= rc * rc);
+        near[nn] = j;
+        nn += keep ? 1 : 0;
+      }
+    if (nn == 0) return;
+    const kernels::Segment si = kernels::capsule_segment(xi, rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
+    for (std::size_t q = 0; q < nn; ++q) {
+      const int j = near[q];
+      if (P.hl[i] > 0 || P.hl[j] > 0) {
+        const kernels::Segment sj = kernels::capsule_segment(P.x[j], rotate(P.q[j], Vec3{0, 0, 1}), P.hl[j]);
+        const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
+        if (-g.overlap >= extra) continue;
+      }
+      if (excluded.has(i, j)) continue;
+      emit(j);
     }
   };
   // One visit per row: chunks of rows fill their own buffers in parallel (host data; not
@@ -171,10 +190,11 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
   for (Index c = 0; c < nchunks; ++c) {
     std::vector<int>& b = bufs[static_cast<std::size_t>(c)];
     b.reserve(static_cast<std::size_t>(8 * kChunk));
+    std::vector<int> near;
     const Index iend = std::min(n, (c + 1) * kChunk);
     for (Index i = c * kChunk; i < iend; ++i) {
       const std::size_t s0 = b.size();
-      visit(i, [&](int j) { b.push_back(j); });
+      visit(i, near, [&](int j) { b.push_back(j); });
       std::sort(b.begin() + static_cast<std::ptrdiff_t>(s0), b.end());
       o[i + 1] = static_cast<Index>(b.size() - s0);   // the row's length, summed below
     }

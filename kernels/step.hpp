@@ -646,9 +646,11 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
   using namespace math;
   F = Vec3{0, 0, 0};
   T = Vec3{0, 0, 0};
-  const Vec3 axis = p.axis(i);
   const double r = p.radius(i);
   const double reach = r + p.hl(i);
+  // a sphere's axis enters only scaled by hl = 0 (start_lanes does not keep it up to
+  // date): not read, its cache line is not loaded for nothing
+  const Vec3 axis = p.hl(i) != 0 ? p.axis(i) : Vec3{0, 0, 0};
   for (Index e = gv.off(i); e < gv.off(i + 1); ++e) {
     const int g = gv.geom(e);
     const GeomDesc& G = gv.g(g);
