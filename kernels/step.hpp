@@ -820,7 +820,7 @@ CULM_INLINE void batch_range(Index m0, Index m1, int W, Index& b0, Index& b1) {
 /// the ones it kept.
 constexpr Index kPairScan = 256;
 /// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
-/// spheres, kPairScan at a time: a touching pre-pass, W pairs at a time, keeps the pairs
+/// spheres, kPairScan at a time: a touching pre-pass, a pair at a time, keeps the pairs
 /// whose spheres overlap and clears the others (as pair_lanes does a pair that is apart:
 /// zero loads and history), then pair_lanes computes the kept ones W at a time. In a loose
 /// bed most candidates are apart (settle-fall: 3 in 4 at the end), and a batch of the law
@@ -832,8 +832,6 @@ constexpr Index kPairScan = 256;
 template <class Law, int W, bool Capsules>
 CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const TableView& tab, double dt, Index m0,
                             Index m1) {
-  using R = math::Real<W>;
-  using V = math::Vec3T<R>;
   using namespace math;
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
@@ -846,27 +844,18 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   for (Index s = b0 * W; s < e1; s += kPairScan) {
     const Index se = math::min(s + kPairScan, e1);
     int nk = 0;
-    for (Index m0l = s; m0l < se; m0l += W) {
-      Index k[W];
-      int I[W], J[W];
-      for (int l = 0; l < W; ++l) {
-        k[l] = math::min(m0l + l, se - 1);
-        I[l] = c.i(k[l]);
-        J[l] = c.j(k[l]);
-      }
-      const V D = gather_lanes<W>(p.x, J) - gather_lanes<W>(p.x, I);
-      const R reach = gather_lanes<W>(p.radius, I) + gather_lanes<W>(p.radius, J);
-      const auto near = !(norm2(D) >= reach * reach);
-      for (int l = 0; l < W; ++l) {
-        if (m0l + l >= se) break;
-        if (lane(near, l)) {
-          kept[nk++] = m0l + l;
-        } else if (c.touching(m0l + l)) {   // a pair that was apart already holds zeros
-          const Index m = m0l + l;
-          c.shear(m) = Vec3{0, 0, 0};
-          c.touching(m) = 0;
-          c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
-        }
+    // one pair at a time, without a branch on the test (3 in 4 apart at random: a
+    // branch mispredicts); the rare pair that touched and is apart now is cleared
+    for (Index m = s; m < se; ++m) {
+      const int i = c.i(m), j = c.j(m);
+      const double rs = p.radius(i) + p.radius(j);
+      const bool near = !(norm2(p.x(j) - p.x(i)) >= rs * rs);
+      kept[nk] = m;
+      nk += near ? 1 : 0;
+      if (!near & (c.touching(m) != 0)) {   // a pair that was apart already holds zeros
+        c.shear(m) = Vec3{0, 0, 0};
+        c.touching(m) = 0;
+        c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
       }
     }
     for (int q = 0; q < nk; q += W) {
