@@ -285,6 +285,14 @@ CULM_INLINE math::Real<W> gather_lanes(Span<double> v, const I* idx) {
   return math::from_lanes<W>([&](int l) { return v(idx[l]); });
 }
 
+/// Pair m found apart after it touched: zero loads and history, not touching (a pair
+/// that was apart at the last step already holds them).
+CULM_INLINE void clear_pair(const PairView& c, Index m) {
+  c.shear(m) = Vec3{0, 0, 0};
+  c.touching(m) = 0;
+  c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
+}
+
 /// W candidate pairs at once (W = 1: one pair, R = double), the pairs k[0..W) (any
 /// pairs; the lanes of live, a bit each, are stored, the others are computed only): the
 /// closest points of the two axes (the centres of two spheres; of the axis segments where
@@ -402,9 +410,7 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
     const Index m = k[l];
     // a pair that was apart at the last step already holds zero loads and history
     if ((touch >> l & 1) || !(live >> l & 1) || !c.touching(m)) continue;
-    c.shear(m) = Vec3{0, 0, 0};
-    c.touching(m) = 0;
-    c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
+    clear_pair(c, m);
   }
 }
 
@@ -852,11 +858,7 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
       const bool near = !(norm2(p.x(j) - p.x(i)) >= rs * rs);
       kept[nk] = m;
       nk += near ? 1 : 0;
-      if (!near & (c.touching(m) != 0)) {   // a pair that was apart already holds zeros
-        c.shear(m) = Vec3{0, 0, 0};
-        c.touching(m) = 0;
-        c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
-      }
+      if (!near & (c.touching(m) != 0)) clear_pair(c, m);
     }
     for (int q = 0; q < nk; q += W) {
       Index k[W];
