@@ -38,6 +38,15 @@ template <class V>
 bool same(const V& a, const V& b) {
   return a.size() == b.size() && bitwise_equal(a.data(), b.data(), a.size() * sizeof(a[0]));
 }
+/// Every particle's state of a bitwise that of b: positions, velocities, orientations,
+/// angular velocities and momenta (each a check of its own).
+void check_same_particles(const State& a, const State& b) {
+  CHECK(same(a.x, b.x));
+  CHECK(same(a.v, b.v));
+  CHECK(same(a.q, b.q));
+  CHECK(same(a.w, b.w));
+  CHECK(same(a.L, b.L));
+}
 
 /// 2520 elements in a box under gravity, stepped `steps` times with `threads` threads:
 /// layers of spheres (r = 1 mm on a 2.15 mm square grid) alternating with layers of
@@ -126,11 +135,7 @@ TEST_CASE("determinism: 2520-element settling, 1 vs 2 threads and run to run, bi
   CHECK(a.pairs >= backend::kParallelMin);
   CHECK(a.touching > 100);
   CHECK(a.rebuilds >= 2);
-  CHECK(same(a.x, b.x));
-  CHECK(same(a.v, b.v));
-  CHECK(same(a.q, b.q));
-  CHECK(same(a.w, b.w));
-  CHECK(same(a.L, b.L));
+  check_same_particles(a, b);
   CHECK(same(b.x, c.x));
   CHECK(same(b.v, c.v));
   CHECK(same(b.q, c.q));
@@ -172,11 +177,7 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
       CHECK(same(a.bond_fn, b.bond_fn));
       CHECK(same(a.bond_fn, c.bond_fn));
     }
-    CHECK(same(a.x, b.x));
-    CHECK(same(a.v, b.v));
-    CHECK(same(a.q, b.q));
-    CHECK(same(a.w, b.w));
-    CHECK(same(a.L, b.L));
+    check_same_particles(a, b);
     CHECK(same(a.x, c.x));
     CHECK(same(a.v, c.v));
     CHECK(same(a.w, c.w));
@@ -216,11 +217,7 @@ TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gi
         CHECK(a.broken == ref.broken);
         CHECK(same(a.bond_fn, ref.bond_fn));
         CHECK(same(a.walls, ref.walls));
-        CHECK(same(a.x, ref.x));
-        CHECK(same(a.v, ref.v));
-        CHECK(same(a.q, ref.q));
-        CHECK(same(a.w, ref.w));
-        CHECK(same(a.L, ref.L));
+        check_same_particles(a, ref);
       }
     });
     std::printf("[sweep] %s bed, %d steps: the sweep (1, 2, 5, 13 stretches on 1 or 2 threads) and the three passes "
