@@ -32,23 +32,23 @@ FULL = {
     "settle-dense": dict(lattice=(25, 25, 32), steps=5000, yade_steps=500),
     "settle-fall": dict(lattice=(25, 25, 32), steps=15000, yade_steps=15000),
     "tube12x11": dict(m=12, rings=11, steps=200000),
-    "tube12x100": dict(m=12, rings=100, steps=25000),
+    "tube12x100": dict(m=12, rings=100, steps=25000, probe=True),
     "bend-internode": dict(set=["bending.settle_time=1e-3", "bending.stroke=1e-3"]),
     "capsules-2e4": dict(count=(10, 40, 50), steps=500),
     "capsules-2e5": dict(count=(20, 100, 100), steps=500),
     # culm doe bench/decks/doe16.toml (16 Plackett-Burman runs); the xargs fallback runs the
     # same bend settings as separate processes
-    "bend-batch": dict(runs=16, set=["bending.settle_time=1e-3", "bending.stroke=2e-4"]),
+    "bend-batch": dict(runs=16, set=["bending.settle_time=1e-3", "bending.stroke=2e-4"], probe=True),
 }
 QUICK = {
     "settle-dense": dict(lattice=(4, 4, 4), steps=50, yade_steps=50),
     "settle-fall": dict(lattice=(4, 4, 4), steps=50, yade_steps=50),
     "tube12x11": dict(m=12, rings=3, steps=200),
-    "tube12x100": dict(m=12, rings=5, steps=100),
+    "tube12x100": dict(m=12, rings=5, steps=100, probe=True),
     "bend-internode": dict(set=["bending.settle_time=1e-4", "bending.stroke=1e-5", "bending.gap=1e-5"]),
     "capsules-2e4": dict(count=(4, 4, 4), steps=50),
     "capsules-2e5": dict(count=(8, 8, 8), steps=50),
-    "bend-batch": dict(runs=4, set=["bending.settle_time=1e-4", "bending.stroke=1e-5", "bending.gap=1e-5"],
+    "bend-batch": dict(runs=4, set=["bending.settle_time=1e-4", "bending.stroke=1e-5", "bending.gap=1e-5"], probe=True,
                        doe_set=['design.kind="sylvester-hadamard"', "design.runs=4", "bending.settle_time=1e-4",
                                 "bending.stroke=1e-5", "bending.gap=1e-5"]),
 }
@@ -377,6 +377,9 @@ def w_tube(name):
             log(f"  {name}: culm created {s.extra.get('bonds')} bonds, expected {nb}")
         if s.code == "yade" and s.extra.get("bonds") != str(nb):
             CTX.peer_failures.append(f"{name}: Yade bonded {s.extra.get('bonds')} pairs, expected {nb}")
+    if cfg.get("probe"):
+        probe_cpus(name, lambda cpu, out: [CTX.culm, "run", deck, "--json", "--quiet", "--threads", "1", "--out", out,
+                                           "--set", f"simulation.duration={steps * 1e-7!r}"])
 
 
 def w_capsules(name):
@@ -481,6 +484,8 @@ def w_bend_batch(name):
             msg = f"{name} ({how}): FAILED rc={rc} (log {os.path.relpath(logfile, ROOT)})"
             log("  " + msg)
             CTX.failures.append(msg)
+    if cfg.get("probe"):
+        probe_cpus(name, lambda cpu, out: bend_cmd(1, cfg["set"], out))
 
 
 TRIAD = []
@@ -533,6 +538,52 @@ def w_cores(when):
         return
     CORES.append(dict(when=when, cpus=j["cpus"], alone=j["alone_gflops"], together=j["together_gflops"]))
     log(f"  cores ({when}): alone {j['alone_gflops']} Gflop/s, together {j['together_gflops']}")
+
+
+PROBES = []
+
+
+def probe_cpus(name, make_cmd):
+    """The workload itself at 1 thread, pinned to each CPU: one CPU at a time, then every CPU
+    at once (one process each). bench/cores times arithmetic in registers; this times the
+    workload's own mix of arithmetic and cache traffic, next to its 2-thread or 2-worker run,
+    and so bounds what a second thread can give on this machine now. make_cmd(cpu, out) -> argv."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return
+
+    def start(cpu, tag):
+        logfile = os.path.join(CTX.logs, f"probe_{name}_{tag}_cpu{cpu}.log")
+        cmd = make_cmd(cpu, os.path.join(CTX.work, f"probe-out-{cpu}"))
+        f = open(logfile, "w")
+        f.write("# taskset -c " + str(cpu) + " " + " ".join(cmd) + "\n")
+        f.flush()
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
+                                preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+        return proc, f, logfile
+
+    def loop_seconds(proc, f, logfile):
+        rc = proc.wait()
+        f.close()
+        j = last_json(logfile) if rc == 0 else None
+        return (j or {}).get("wall_s"), logfile
+
+    alone = [loop_seconds(*start(c, "alone")) for c in cpus]
+    started = [start(c, "together") for c in cpus]
+    together = [loop_seconds(*x) for x in started]
+    bad = [lf for t, lf in alone + together if not t]
+    if bad:
+        CTX.notes.append(f"per-CPU probe of {name} failed (log {os.path.relpath(bad[0], ROOT)})")
+        return
+    p = dict(workload=name, cpus=cpus, alone=[t for t, _ in alone], together=[t for t, _ in together])
+    PROBES.append(p)
+    log(f"  {name} per CPU, 1 thread: alone {', '.join(f'{t:.3f}' for t in p['alone'])} s, together "
+        f"{', '.join(f'{t:.3f}' for t in p['together'])} s; ceiling {probe_ceiling(p):.2f} x")
+
+
+def probe_ceiling(p):
+    """The sum of the CPUs' rates together over the fastest CPU's alone."""
+    return sum(1.0 / t for t in p["together"]) / max(1.0 / t for t in p["alone"])
 
 
 # ---------------------------------------------------------------------------- report -----
@@ -620,6 +671,26 @@ def report():
         for c in CORES:
             if c["alone"] and max(c["alone"]) > 0:
                 out.append(f"| {c['when']} | ceiling | | {sum(c['together']) / max(c['alone']):.2f} x |")
+    if PROBES:
+        out += ["", "Each CPU on the workload itself (culm at 1 thread, pinned; its time loop in s, one CPU at a time, "
+                "then all at once, one process each). ceiling = the sum of the CPUs' rates together over the fastest "
+                "CPU's alone: the most 2 threads or 2 workers can give over 1 thread on the fastest CPU now; "
+                "measured = the speed-up of this run (tube: 1 -> 2 threads; the batch: 1 -> 2 workers).", "",
+                "| workload | CPU | alone s | together s |", "| --- | ---: | ---: | ---: |"]
+        for p in PROBES:
+            for cpu, a, t in zip(p["cpus"], p["alone"], p["together"]):
+                out.append(f"| {p['workload']} | {cpu} | {a:.3g} | {t:.3g} |")
+        for p in PROBES:
+            got = "-"
+            if p["workload"].startswith("bend-batch"):
+                ws = [statistics.median(b["walls"]) for b in BATCH if b["rc"] == 0 and b["walls"]]
+                if len(ws) == 2:
+                    got = f"{ws[0] / ws[1]:.2f} x"
+            else:
+                c = {s.np: s for s in RESULTS if s.workload == p["workload"] and s.code == "culm" and s.ok()}
+                if 1 in c and 2 in c:
+                    got = f"{c[2].rate() / c[1].rate():.2f} x"
+            out.append(f"| {p['workload']} | ceiling / measured | {probe_ceiling(p):.2f} x | {got} |")
     ph = [s for s in RESULTS if s.code == "culm" and s.ok() and s.phases]
     if ph:
         out += ["", "Where culm's time goes (--json phases, share of the time loop; median run): integrate = first "
