@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 #include <algorithm>
+#include <atomic>
 #include <limits>
 
 #include "culm/config.hpp"
@@ -263,17 +264,20 @@ void native_reduce(Index n, const F& f, T& result, Index grain, Balance* bal) {
 }  // namespace detail
 
 /// Two loops, the second after every item of the first is done: f1(i, acc) for i in [0,
-/// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. Each loop's range is cut
-/// evenly among the threads, in order (thread k takes the k-th stretch of each). OpenMP:
-/// one parallel region with a barrier between the loops (a region wakes the team, which
-/// with the passive wait policy takes a few microseconds; a barrier costs less); the other
-/// backends: two loops. Host execution spaces (the functors are called with host data).
+/// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. The first loop's range is
+/// cut evenly among the threads, in order (thread k takes the k-th stretch); the second's
+/// items are dealt one at a time to whichever thread asks next (few items of uneven cost:
+/// the thread that left the barrier first takes more). OpenMP: one parallel region with a
+/// barrier between the loops (a region wakes the team, which with the passive wait policy
+/// takes a few microseconds; a barrier costs less); the other backends: two loops. Host
+/// execution spaces (the functors are called with host data).
 template <class F1, class F2, class T>
 void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, const F2& f2, Max<T> r) {
   using Op = detail::MaxOp<T>;
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
+  std::atomic<Index> next{0};
 #pragma omp parallel
   {
     const int nt = omp_get_num_threads(), k = omp_get_thread_num();
@@ -285,7 +289,8 @@ void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, cons
     };
     run(n1, f1);
 #pragma omp barrier
-    run(n2, f2);
+    for (Index i = next.fetch_add(1, std::memory_order_relaxed); i < n2; i = next.fetch_add(1, std::memory_order_relaxed))
+      f2(i, local);
 #pragma omp critical(culm_reduce)
     Op::join(total, local);
   }

@@ -106,3 +106,48 @@ TEST_CASE("parallel_for and parallel_reduce with a Balance visit each index exac
   CHECK(mx == n - 1);
   if (culm::backend::concurrency() >= 2 && std::string(culm::backend::name()) == "openmp") CHECK(b.threads() >= 2);
 }
+
+TEST_CASE("parallel_max_then: each item of both loops once, the second loop after all of the first, the largest "
+          "value of both",
+          "[backend]") {
+  // The sweep's stretches, then its deferred blocks: dealt to whichever thread asks, so an
+  // item of the second loop of uneven cost may run on any thread, but only after the barrier.
+  const Index n1 = 20000, n2 = 37;
+  std::vector<int> first(static_cast<std::size_t>(n1), 0), second(static_cast<std::size_t>(n2), 0);
+  std::vector<Index> seen(static_cast<std::size_t>(n2), -1);
+  int* f = first.data();
+  int* s = second.data();
+  Index* sn = seen.data();
+  for (int run = 0; run < 20; ++run) {
+    double mx = -1;
+    culm::backend::parallel_max_then(
+        "test::max_then", n1,
+        [=](Index i, double& m) {
+          // the upper half costs more: the thread with the lower half reaches the barrier first
+          double w = 0;
+          for (Index k = 0; k < (i >= n1 / 2 ? 200 : 0); ++k) w += std::sqrt(static_cast<double>(k + i));
+          f[i] += 1 + (w < 0 ? 1 : 0);
+          m = std::max(m, static_cast<double>(i));
+        },
+        n2,
+        [=](Index e, double& m) {
+          // count the first loop's finished items: all of them, whichever thread ran them
+          Index done = 0;
+          for (Index i = 0; i < n1; ++i) done += f[i] == run + 1;
+          sn[e] = done;
+          s[e] += 1;
+          double w = 0;
+          for (Index k = 0; k < (e % 5) * 2000; ++k) w += std::sqrt(static_cast<double>(k));  // uneven items
+          m = std::max(m, n1 + static_cast<double>(e) + (w < 0 ? 1 : 0));
+        },
+        culm::backend::Max<double>(mx));
+    CHECK(mx == static_cast<double>(n1 + n2 - 1));
+    Index late = 0;
+    for (Index e = 0; e < n2; ++e) late += seen[e] != n1;
+    CHECK(late == 0);
+  }
+  Index wrong = 0;
+  for (Index i = 0; i < n1; ++i) wrong += first[i] != 20;
+  for (Index e = 0; e < n2; ++e) wrong += second[e] != 20;
+  CHECK(wrong == 0);
+}
