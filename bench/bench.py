@@ -82,6 +82,18 @@ class Ctx:
         self.notes = []
         self.failures = []          # culm workloads that failed (exit code)
         self.peer_failures = []
+        # the CPU of every 1-thread (1-rank) run and of the batch's runs one after another:
+        # a 1-thread run would otherwise land on either vCPU, and this machine's vCPUs differ
+        # by up to a third in speed, which of them is slower changing within the hour
+        allowed = sorted(os.sched_getaffinity(0))
+        if args.pin_cpu == "none":
+            self.pin = None
+        elif args.pin_cpu == "first":
+            self.pin = allowed[0]
+        else:
+            if not args.pin_cpu.isdigit() or int(args.pin_cpu) not in allowed:
+                sys.exit(f"bench: --pin-cpu {args.pin_cpu}: expected none, first or one of the CPUs {allowed}")
+            self.pin = int(args.pin_cpu)
 
 
 # ----------------------------------------------------------------------------------------
@@ -89,8 +101,9 @@ def log(msg):
     print(msg, flush=True)
 
 
-def timed(cmd, logfile, env=None, cwd=None):
-    """Run cmd with stdin closed; returns (rc, wall seconds from outside, max RSS kB or None)."""
+def timed(cmd, logfile, env=None, cwd=None, cpu=None):
+    """Run cmd with stdin closed, pinned to cpu unless it is None; returns (rc, wall seconds
+    from outside, max RSS kB or None)."""
     full = list(cmd)
     rss_file = None
     if CTX.gnu_time:
@@ -100,10 +113,11 @@ def timed(cmd, logfile, env=None, cwd=None):
     e = dict(os.environ)
     e.update(env or {})
     with open(logfile, "w") as out:
-        out.write("# " + " ".join(cmd) + "\n")
+        out.write(("" if cpu is None else f"# taskset -c {cpu}\n") + "# " + " ".join(cmd) + "\n")
         out.flush()
         t0 = time.perf_counter()
-        rc = subprocess.call(full, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=e, cwd=cwd)
+        rc = subprocess.call(full, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=e, cwd=cwd,
+                             preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
         wall = time.perf_counter() - t0
     rss = None
     if rss_file:
@@ -196,7 +210,7 @@ def flush_series():
             if s.rc != 0:
                 continue
             logfile = os.path.join(CTX.logs, f"{s.workload}_{s.code}_np{s.np}_r{rep}.log")
-            rc, wall, rss = timed(make_cmd(rep), logfile, env=env, cwd=cwd)
+            rc, wall, rss = timed(make_cmd(rep), logfile, env=env, cwd=cwd, cpu=CTX.pin if s.np == 1 else None)
             s.log = os.path.relpath(logfile, ROOT)
             if rc != 0:
                 s.rc = rc
@@ -425,7 +439,7 @@ def batch_doe(cfg, workers, rep):
     for kv in cfg.get("doe_set", []):
         cmd += ["--set", kv]
     logfile = os.path.join(CTX.logs, f"bend-batch_doe_w{workers}_r{rep}.log")
-    rc, wall, _ = timed(cmd, logfile)
+    rc, wall, _ = timed(cmd, logfile, cpu=CTX.pin if workers == 1 else None)
     if rc == 0:
         j = last_json(logfile) or {}
         if j.get("ok") != cfg["runs"] or j.get("executed") != cfg["runs"]:
@@ -451,8 +465,10 @@ def batch_xargs(cfg, par, rep):
         out.flush()
         t0 = time.perf_counter()
         # each line of the script is one complete command; xargs hands one line to each sh
+        cpu = CTX.pin if par == 1 else None
         rc = subprocess.call(["xargs", "-P", str(par), "-d", "\n", "-n", "1", "sh", "-c"],
-                             stdin=cmds, stdout=out, stderr=subprocess.STDOUT)
+                             stdin=cmds, stdout=out, stderr=subprocess.STDOUT,
+                             preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
         return rc, time.perf_counter() - t0, logfile
 
 
@@ -582,8 +598,11 @@ def probe_cpus(name, make_cmd):
 
 
 def probe_ceiling(p):
-    """The sum of the CPUs' rates together over the fastest CPU's alone."""
-    return sum(1.0 / t for t in p["together"]) / max(1.0 / t for t in p["alone"])
+    """The sum of the CPUs' rates together over the rate alone of the CPU the 1-thread runs
+    took (the pinned one; unpinned: the fastest)."""
+    alone = dict(zip(p["cpus"], p["alone"]))
+    base = 1.0 / alone[CTX.pin] if CTX.pin in alone else max(1.0 / t for t in p["alone"])
+    return sum(1.0 / t for t in p["together"]) / base
 
 
 # ---------------------------------------------------------------------------- report -----
@@ -603,6 +622,9 @@ def report():
     omp = " ".join(f"{k}={v}" for k, v in sorted(os.environ.items()) if k.startswith(("OMP_", "GOMP_")))
     out.append(f"- load average (1 min) at start / end: {LOAD[0]:.2f} / {os.getloadavg()[0]:.2f} "
                f"(other work on the machine distorts the figures); OpenMP environment: {omp or 'defaults'}")
+    out.append("- 1-thread / 1-rank runs, and the batch's runs one after another, pinned to "
+               + (f"CPU {CTX.pin} (--pin-cpu)" if CTX.pin is not None else "no CPU (--pin-cpu none)")
+               + "; 2 threads / ranks unpinned")
     out.append("- element-steps/s = elements x steps / median wall (start-up included); loop = the code's own "
                "time-loop rate (culm --json element_steps_per_s, LAMMPS/LIGGGHTS 'Loop time', Yade O.run)")
     out.append("- culm/peer: ratio of element-steps/s at the same thread/rank count (loop ratio in brackets)")
@@ -673,8 +695,9 @@ def report():
                 out.append(f"| {c['when']} | ceiling | | {sum(c['together']) / max(c['alone']):.2f} x |")
     if PROBES:
         out += ["", "Each CPU on the workload itself (culm at 1 thread, pinned; its time loop in s, one CPU at a time, "
-                "then all at once, one process each). ceiling = the sum of the CPUs' rates together over the fastest "
-                "CPU's alone: the most 2 threads or 2 workers can give over 1 thread on the fastest CPU now; "
+                "then all at once, one process each). ceiling = the sum of the CPUs' rates together over the rate alone "
+                "of the 1-thread runs' CPU (pinned; unpinned: the fastest): the most 2 threads or 2 workers can give "
+                "over those runs now; "
                 "measured = the speed-up of this run (tube: 1 -> 2 threads; the batch: 1 -> 2 workers).", "",
                 "| workload | CPU | alone s | together s |", "| --- | ---: | ---: | ---: |"]
         for p in PROBES:
@@ -769,6 +792,8 @@ def main():
     ap.add_argument("--only", help="comma-separated workloads: " + ",".join(WORKLOADS))
     ap.add_argument("--threads", default="1,2", help="thread / rank counts (default 1,2)")
     ap.add_argument("--report", default=os.path.join(HERE, "results", "latest.md"))
+    ap.add_argument("--pin-cpu", default="first",
+                    help="CPU of the 1-thread runs: first (of those allowed, the default), a CPU number, or none")
     ap.add_argument("--skip", default="", help="peer runs to leave out, CODE:WORKLOAD,... (e.g. yade:settle-fall)")
     args = ap.parse_args()
     CTX = Ctx(args)
