@@ -101,6 +101,11 @@ def log(msg):
     print(msg, flush=True)
 
 
+def pinned_to(cpu):
+    """A preexec_fn that pins the child to cpu, or None for cpu None."""
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+
+
 def timed(cmd, logfile, env=None, cwd=None, cpu=None):
     """Run cmd with stdin closed, pinned to cpu unless it is None; returns (rc, wall seconds
     from outside, max RSS kB or None)."""
@@ -117,7 +122,7 @@ def timed(cmd, logfile, env=None, cwd=None, cpu=None):
         out.flush()
         t0 = time.perf_counter()
         rc = subprocess.call(full, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=e, cwd=cwd,
-                             preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
+                             preexec_fn=pinned_to(cpu))
         wall = time.perf_counter() - t0
     rss = None
     if rss_file:
@@ -377,7 +382,8 @@ def w_tube(name):
         cmd.append("--no-tip-force")
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log(f"{name}: tube {m}x{rings}, {n} spheres, {nb} bonds, {steps} steps")
-    culm_run(name, deck, n, steps, 1e-7, bonds=nb)
+    dt = 1e-7                                       # as in the Yade deck
+    culm_run(name, deck, n, steps, dt, bonds=nb)
     if ("yade", name) in CTX.skip:
         CTX.notes.append(f"yade {name}: left out of this run (--skip)")
     elif "yade" in CTX.peers:
@@ -393,7 +399,7 @@ def w_tube(name):
             CTX.peer_failures.append(f"{name}: Yade bonded {s.extra.get('bonds')} pairs, expected {nb}")
     if cfg.get("probe"):
         probe_cpus(name, lambda cpu, out: [CTX.culm, "run", deck, "--json", "--quiet", "--threads", "1", "--out", out,
-                                           "--set", f"simulation.duration={steps * 1e-7!r}"])
+                                           "--set", f"simulation.duration={steps * dt!r}"])
 
 
 def w_capsules(name):
@@ -465,10 +471,9 @@ def batch_xargs(cfg, par, rep):
         out.flush()
         t0 = time.perf_counter()
         # each line of the script is one complete command; xargs hands one line to each sh
-        cpu = CTX.pin if par == 1 else None
         rc = subprocess.call(["xargs", "-P", str(par), "-d", "\n", "-n", "1", "sh", "-c"],
                              stdin=cmds, stdout=out, stderr=subprocess.STDOUT,
-                             preexec_fn=None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu})))
+                             preexec_fn=pinned_to(CTX.pin if par == 1 else None))
         return rc, time.perf_counter() - t0, logfile
 
 
@@ -575,7 +580,7 @@ def probe_cpus(name, make_cmd):
         f.write("# taskset -c " + str(cpu) + " " + " ".join(cmd) + "\n")
         f.flush()
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
-                                preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+                                preexec_fn=pinned_to(cpu))
         return proc, f, logfile
 
     def loop_seconds(proc, f, logfile):
