@@ -11,6 +11,7 @@
 #include <vector>
 #include <algorithm>
 #include <atomic>
+#include <thread>
 #include <limits>
 
 #include "culm/config.hpp"
@@ -261,16 +262,26 @@ void native_reduce(Index n, const F& f, T& result, Index grain, Balance* bal) {
 #endif
   result = total;
 }
+/// A pause in a spin loop (x86: the pause instruction).
+inline void cpu_relax() {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#endif
+}
 }  // namespace detail
+
+/// Spins of parallel_max_then's barrier before it yields the CPU (about 20 us of pauses,
+/// as culm's GOMP_SPINCOUNT).
+constexpr int kBarrierSpins = 1000;
 
 /// Two loops, the second after every item of the first is done: f1(i, acc) for i in [0,
 /// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. The first loop's range is
 /// cut evenly among the threads, in order (thread k takes the k-th stretch); the second's
 /// items are dealt one at a time to whichever thread asks next (few items of uneven cost:
 /// the thread that left the barrier first takes more). OpenMP: one parallel region with a
-/// barrier between the loops (a region wakes the team, which with the passive wait policy
-/// takes a few microseconds; a barrier costs less); the other backends: two loops. Host
-/// execution spaces (the functors are called with host data).
+/// barrier of its own between the loops (a region wakes the team, which with the passive
+/// wait policy takes a few microseconds; the barrier costs less, and no system call); the
+/// other backends: two loops. Host execution spaces (the functors are called with host data).
 template <class F1, class F2, class T>
 void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, const F2& f2, Max<T> r) {
   using Op = detail::MaxOp<T>;
@@ -278,6 +289,7 @@ void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, cons
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
   std::atomic<Index> next{0};
+  std::atomic<int> arrived{0};
 #pragma omp parallel
   {
     const int nt = omp_get_num_threads(), k = omp_get_thread_num();
@@ -288,7 +300,14 @@ void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, cons
       for (Index i = b; i < e; ++i) f(i, local);
     };
     run(n1, f1);
-#pragma omp barrier
+    // the barrier: libgomp's makes a futex wake (a system call, about 1 us on this kind of
+    // VM) on every barrier, with or without a waiting thread; this one spins, then yields
+    // the CPU while it waits (as the passive policy would, for a thread held up elsewhere)
+    if (arrived.fetch_add(1, std::memory_order_acq_rel) + 1 < nt)
+      for (int spin = 0; arrived.load(std::memory_order_acquire) < nt; ++spin) {
+        if (spin < kBarrierSpins) detail::cpu_relax();
+        else std::this_thread::yield();
+      }
     for (Index i = next.fetch_add(1, std::memory_order_relaxed); i < n2; i = next.fetch_add(1, std::memory_order_relaxed))
       f2(i, local);
 #pragma omp critical(culm_reduce)
