@@ -188,7 +188,9 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
 #pragma omp parallel for schedule(dynamic, 1) if (nchunks >= 2)
 #endif
   for (Index c = 0; c < nchunks; ++c) {
-    std::vector<int>& b = bufs[static_cast<std::size_t>(c)];
+    // filled here, moved into bufs at the end: the vectors' headers in bufs share cache
+    // lines, and a push_back writes its vector's end pointer
+    std::vector<int> b;
     b.reserve(static_cast<std::size_t>(8 * kChunk));
     std::vector<int> near;
     const Index iend = std::min(n, (c + 1) * kChunk);
@@ -198,6 +200,7 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
       std::sort(b.begin() + static_cast<std::ptrdiff_t>(s0), b.end());
       o[i + 1] = static_cast<Index>(b.size() - s0);   // the row's length, summed below
     }
+    bufs[static_cast<std::size_t>(c)] = std::move(b);
   }
   for (Index i = 0; i < n; ++i) o[i + 1] += o[i];
   nbr.resize(static_cast<std::size_t>(o[n]));
