@@ -450,24 +450,26 @@ SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, cons
     // of the stretch's pairs or bonds involves
     h.deferred.assign(static_cast<std::size_t>(nblk), 0);
     if (ns == 1) return;
-    std::vector<Index> stretch_of(static_cast<std::size_t>(n));
-    for (Index s = 0; s < ns; ++s) {
-      for (Index k = h.stretch_at[s]; k < h.stretch_at[s + 1]; ++k) stretch_of[k] = s;
-      if (s > 0 && h.stretch_at[s] % S != 0) h.deferred[h.stretch_at[s] / S] = 1;
-    }
-    const auto mark = [&](Index s, Index k) {
-      if (stretch_of[k] != s) h.deferred[k / S] = 1;
-    };
+    for (Index s = 1; s < ns; ++s)
+      if (h.stretch_at[s] % S != 0) h.deferred[h.stretch_at[s] / S] = 1;
     Index row = 0;
     for (Index s = 0; s < ns; ++s) {
-      for (Index e = h.stretch_pair[s]; e < h.stretch_pair[s + 1]; ++e) {
+      // particle k is another stretch's when it lies outside [at0, at1)
+      const Index at0 = h.stretch_at[s], at1 = h.stretch_at[s + 1];
+      const auto mark = [&](Index k) {
+        if (k < at0 || k >= at1) h.deferred[k / S] = 1;
+      };
+      // the stretch's pairs row by row: each row once, then its partners
+      const Index e0 = h.stretch_pair[s], e1 = h.stretch_pair[s + 1];
+      for (Index e = e0; e < e1;) {
         while (pair_off[row + 1] <= e) ++row;
-        mark(s, row);
-        mark(s, pair_j[e]);
+        mark(row);
+        const Index end = std::min(e1, pair_off[row + 1]);
+        for (; e < end; ++e) mark(pair_j[e]);
       }
       for (Index m = h.stretch_bond[s]; m < h.stretch_bond[s + 1]; ++m) {
-        mark(s, bond_i[m]);
-        mark(s, bond_j[m]);
+        mark(bond_i[m]);
+        mark(bond_j[m]);
       }
     }
   };
