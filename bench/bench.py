@@ -106,6 +106,11 @@ def pinned_to(cpu):
     return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
+def log_header(cmd, cpu=None):
+    """The first lines of a run's log: the CPU it was pinned to, if any, and its command."""
+    return ("" if cpu is None else f"# taskset -c {cpu}\n") + "# " + " ".join(cmd) + "\n"
+
+
 def timed(cmd, logfile, env=None, cwd=None, cpu=None):
     """Run cmd with stdin closed, pinned to cpu unless it is None; returns (rc, wall seconds
     from outside, max RSS kB or None)."""
@@ -118,7 +123,7 @@ def timed(cmd, logfile, env=None, cwd=None, cpu=None):
     e = dict(os.environ)
     e.update(env or {})
     with open(logfile, "w") as out:
-        out.write(("" if cpu is None else f"# taskset -c {cpu}\n") + "# " + " ".join(cmd) + "\n")
+        out.write(log_header(cmd, cpu))
         out.flush()
         t0 = time.perf_counter()
         rc = subprocess.call(full, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, env=e, cwd=cwd,
@@ -577,7 +582,7 @@ def probe_cpus(name, make_cmd):
         logfile = os.path.join(CTX.logs, f"probe_{name}_{tag}_cpu{cpu}.log")
         cmd = make_cmd(cpu, os.path.join(CTX.work, f"probe-out-{cpu}"))
         f = open(logfile, "w")
-        f.write("# taskset -c " + str(cpu) + " " + " ".join(cmd) + "\n")
+        f.write(log_header(cmd, cpu))
         f.flush()
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
                                 preexec_fn=pinned_to(cpu))
