@@ -101,6 +101,19 @@ CULM_INLINE void store_lanes(Span<Vec3> v, Index k0, const math::Vec3T<math::Rea
     math::store_run<4>(p + 8, P(__builtin_shufflevector(xy3, a.z.v, 6, 0, 1, 7)));
     return;
   }
+  if constexpr (W == 8) {
+    double* p = &v(k0).x;
+    // x0 y0 z0 x1 y1 z1 x2 y2 | z2 x3 y3 z3 x4 y4 z4 x5 | y5 z5 x6 y6 z6 x7 y7 z7: each row
+    // the x and y lanes it holds (two-source permutes), then its z lanes
+    using P = math::Real<8>;
+    const auto r0 = __builtin_shufflevector(a.x.v, a.y.v, 0, 8, 0, 1, 9, 0, 2, 10);
+    const auto r1 = __builtin_shufflevector(a.x.v, a.y.v, 0, 3, 11, 0, 4, 12, 0, 5);
+    const auto r2 = __builtin_shufflevector(a.x.v, a.y.v, 13, 0, 6, 14, 0, 7, 15, 0);
+    math::store_run<8>(p, P(__builtin_shufflevector(r0, a.z.v, 0, 1, 8, 3, 4, 9, 6, 7)));
+    math::store_run<8>(p + 8, P(__builtin_shufflevector(r1, a.z.v, 10, 1, 2, 11, 4, 5, 12, 7)));
+    math::store_run<8>(p + 16, P(__builtin_shufflevector(r2, a.z.v, 0, 13, 2, 3, 14, 5, 6, 15)));
+    return;
+  }
 #endif
   for (int l = 0; l < W; ++l) {
     Vec3& o = v(k0 + l);
@@ -294,7 +307,9 @@ CULM_INLINE void clear_pair(const PairView& c, Index m) {
 }
 
 /// W candidate pairs at once (W = 1: one pair, R = double), the pairs k[0..W) (any
-/// pairs; the lanes of live, a bit each, are stored, the others are computed only): the
+/// pairs; the lanes of live, a bit each, are stored, the others are computed only; run:
+/// the W pairs k[0].. are consecutive and all live, and a batch with a touching pair stores
+/// every lane's loads and history whole, zero where apart, as a pair found apart is cleared): the
 /// closest points of the two axes (the centres of two spheres; of the axis segments where
 /// either has a straight part, looked at only where c.capsules), the Hertz-Mindlin law at
 /// the contact point, the loads and history stored. Each lane computes what its pair alone
@@ -304,7 +319,7 @@ CULM_INLINE void clear_pair(const PairView& c, Index m) {
 /// which keep no segment values in registers).
 template <class Law, int W, bool Capsules>
 CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const TableView& tab, double dt, const Index* k,
-                            int live) {
+                            int live, bool run = false) {
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
@@ -394,6 +409,17 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
         Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm(ai), wi), Ti);
         Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm(aj), wj), Tj);
       }
+      if (run) {
+        // whole vectors: the lanes apart get zero loads and history (clear_pair's values)
+        const auto on = lanes([&](int l) { return (touch >> l & 1) ? 1.0 : 0.0; }) != R(0.0);
+        const V zero{};
+        store_lanes<W>(c.shear, k[0], select(on, sh, zero));
+        store_lanes<W>(c.F, k[0], select(on, F, zero));
+        store_lanes<W>(c.Ti, k[0], select(on, Ti, zero));
+        store_lanes<W>(c.Tj, k[0], select(on, Tj, zero));
+        for (int l = 0; l < W; ++l) c.touching(k[0] + l) = static_cast<unsigned char>(touch >> l & 1);
+        return;
+      }
       for (int l = 0; l < W; ++l) {
         if (!(touch >> l & 1)) continue;
         const Index m = k[l];
@@ -424,7 +450,7 @@ CULM_INLINE void pair_batch(const ParticleView& p, const PairView& c, const Tabl
     k[l] = math::min(batch * W + l, c.n - 1);
     if (batch * W + l < c.n) live |= 1 << l;
   }
-  pair_lanes<Law, W, Capsules>(p, c, tab, dt, k, live);
+  pair_lanes<Law, W, Capsules>(p, c, tab, dt, k, live, live == (1 << W) - 1);
 }
 
 template <class Law, int W, bool Capsules>
