@@ -203,22 +203,29 @@ CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index
 }
 
 /// Step 7 for particles s (W lanes): second half kick (Verlet) or kick (Euler) with their
-/// loads F, T, new angular velocities; a frozen particle keeps its given ones. Returns the
-/// lanes whose velocities are finite and whose speed is at most sqrt(vmax2). The position
-/// is not read: it can only turn non-finite by a drift with a velocity this check has
-/// already stopped (the deck's positions are checked finite).
+/// loads F, T, and (with omega) new angular velocities; a frozen particle keeps its given
+/// ones. Without omega, the caller's next step start sets them (start_lanes, Verlet: from
+/// the momentum after its own half kick), and checks them (check_lanes).
 template <int W>
-CULM_INLINE auto kick_lanes(BodyLanes<W>& s, double dt, Scheme scheme, double vmax2,
-                            const math::Vec3T<math::Real<W>>& F, const math::Vec3T<math::Real<W>>& T) {
+CULM_INLINE void kick_lanes(BodyLanes<W>& s, double dt, Scheme scheme, const math::Vec3T<math::Real<W>>& F,
+                            const math::Vec3T<math::Real<W>>& T, bool omega = true) {
   using namespace math;
-  using R = Real<W>;
   if (any(s.moving)) {
     const double h = (scheme == Scheme::Verlet ? 0.5 : 1.0) * dt;
     s.v = select(s.moving, s.v + (h / s.mass) * F, s.v);
     s.L = select(s.moving, s.L + h * T, s.L);
-    s.w = select(s.moving, omega_from_angmom(s.q, s.L, s.ii), s.w);
+    if (omega) s.w = select(s.moving, omega_from_angmom(s.q, s.L, s.ii), s.w);
   }
-  const R v2 = norm2(s.v);
+}
+/// The lanes whose velocities are finite and whose speed is at most sqrt(vmax2), for v2 =
+/// |v|^2 after the kick and the angular velocities s.w (after the kick, or after the start
+/// that follows it: finite where the kick's are). The position is not read: it can only
+/// turn non-finite by a drift with a velocity this check has already stopped or stops now
+/// (the deck's positions are checked finite).
+template <int W>
+CULM_INLINE auto check_lanes(const BodyLanes<W>& s, const math::Real<W>& v2, double vmax2) {
+  using namespace math;
+  using R = Real<W>;
   const R sum = v2 + norm2(s.w);
   const typename BodyLanes<W>::Mask ok = (v2 <= R(vmax2)) & (sum == sum) & (sum <= R(1e300));
   return ok;
@@ -774,12 +781,24 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   };
   const Vec3T<Real<W>> F = in_lanes(Fs), T = in_lanes(Ts);
   BodyLanes<W> s = load_body<W>(p, k0);
-  const auto ok = kick_lanes<W>(s, dt, scheme, vmax2, F, T);
-  for (int l = 0; l < W; ++l)
-    if (!lane(ok, l)) worst = k0 + l + 1;
+  // with a Verlet start to follow, the kick's angular velocities would be overwritten
+  // there (start_lanes sets every moving lane's): not computed, and the start's checked
+  const bool restart = mode == Finish::KickStart && scheme == Scheme::Verlet;
+  kick_lanes<W>(s, dt, scheme, F, T, !restart);
+  const Real<W> v2 = norm2(s.v);
+  if (!restart) {
+    const auto ok = check_lanes<W>(s, v2, vmax2);
+    for (int l = 0; l < W; ++l)
+      if (!lane(ok, l)) worst = k0 + l + 1;
+  }
   if (mode == Finish::KickStart) {
     const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, F, T);
     for (int l = 0; l < W; ++l) m = lane(d2, l) > m ? lane(d2, l) : m;
+  }
+  if (restart) {
+    const auto ok = check_lanes<W>(s, v2, vmax2);
+    for (int l = 0; l < W; ++l)
+      if (!lane(ok, l)) worst = k0 + l + 1;
   }
   store_body<W>(p, k0, s, mode == Finish::KickStart);
 }

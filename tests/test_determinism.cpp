@@ -184,6 +184,36 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
   }
 }
 
+TEST_CASE("max_speed stops a fused step (step(false)) at the same step as a plain one: at 10.25 g dt, step 11 (the "
+          "speed after the kick, g dt s, not half a step on), for spheres and capsules",
+          "[determinism]") {
+  // A fused step's kick leaves its angular velocities to the next step's start, and checks
+  // after it; the speed checked is still the one after the kick, not the one half a step on.
+  const double dt = 1e-6, g = 9.81;
+  for (bool capsules : {false, true})
+    for (bool read_after : {true, false}) {
+      Simulation sim;
+      T::setup_tables(sim, {T::internode()}, T::coefficients(0.5, 0.3, 0.0));
+      for (int k = 0; k < 9; ++k) {
+        const Vec3 x{0.01 * k, 0, 0};
+        if (capsules && k % 2 == 0) sim.particles.add(T::capsule(sim, 0, x, Vec3{0, 0.6, 0.8}, 1e-3, 4e-3, {}, {1, 2, 3}));
+        else sim.particles.add(T::sphere(sim, 0, x, 1e-3, {}, {1, 2, 3}));
+      }
+      sim.settings.dt = dt;
+      sim.settings.gravity = Vec3{0, 0, -g};
+      sim.settings.max_speed = 10.25 * g * dt;   // exceeded by the kick of step 11 (and half a step before it)
+      sim.initialize();
+      std::int64_t stopped = 0;
+      try {
+        for (int s = 1; s <= 20; ++s) sim.step(read_after);
+      } catch (const NumericalError&) {
+        stopped = sim.step_count();
+      }
+      INFO((capsules ? "spheres and capsules" : "spheres") << (read_after ? ", plain steps" : ", fused steps"));
+      CHECK(stopped == 11);
+    }
+}
+
 // kernels::sweep_step: the pairs, the bonds and the final pass run as one sweep over the
 // sensor blocks (each block after the pairs and bonds its particles wait for), a stretch of
 // blocks a thread, the blocks that another stretch's pairs or bonds involve after all
