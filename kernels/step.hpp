@@ -677,6 +677,33 @@ CULM_INLINE void gather_particle(const ParticleView& p, const LoadArrays& la, co
   Tout = T;
 }
 
+/// gather_particle for the W particles k0.., their loops interleaved: each particle's sum
+/// is a chain of dependent additions in its fixed order, one entry after another, so one
+/// particle at a time waits on the adder; W chains side by side do not (bitwise the same
+/// sums: each particle's own order is kept).
+template <int W>
+CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
+                                  Index k0, Vec3* F, Vec3* T) {
+  Index e0[W], n[W], most = 0;
+  for (int l = 0; l < W; ++l) {
+    const Index k = k0 + l;
+    F[l] = p.mass(k) * gravity + p.fext(k);
+    T[l] = Vec3{0, 0, 0};
+    e0[l] = inc.off(k);
+    n[l] = inc.off(k + 1) - e0[l];
+    most = n[l] > most ? n[l] : most;
+  }
+  for (Index q = 0; q < most; ++q)
+    for (int l = 0; l < W; ++l) {
+      if (q >= n[l]) continue;
+      const LoadEntry entry = inc.load(e0[l] + q);
+      const int kind = static_cast<int>(entry & 3u);
+      const Index at = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
+      F[l] += la.sign[kind & 1] * vec3_at(la.F[kind] + at, stride);
+      T[l] += vec3_at(la.T[kind] + at, stride);
+    }
+}
+
 /// Step 6: particle i against its candidate geometries (planes and rollers): the load on
 /// i in F, T, the load on each geometry subtracted from the block's sensor row.
 template <class Law>
@@ -761,9 +788,9 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
                               Index blk, Index& worst, double& m) {
   using namespace math;
   Vec3 Fs[W], Ts[W];
+  gather_particles<W>(p, la, inc, gravity, k0, Fs, Ts);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
-    gather_particle(p, la, inc, gravity, k, Fs[l], Ts[l]);
     if (gv.off(k + 1) > gv.off(k)) {
       Vec3 Fg, Tg;
       geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
