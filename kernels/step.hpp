@@ -656,31 +656,15 @@ CULM_INLINE Vec3 vec3_at(const char* p, Index stride) {
   return {at(p), at(p + stride), at(p + 2 * stride)};
 }
 
-/// Step 5b: particle k's gathered load: gravity and its external force, then its pairs (as
-/// first, then as second) and its bonds, always in the same order (IncidenceView). One
-/// loop over one list: each entry's kind picks its arrays and sign by index, without a
-/// branch (a multiplication by -1 is exact: F + (-1) f is F - f bit for bit).
-CULM_INLINE void gather_particle(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
-                                 Index k, Vec3& Fout, Vec3& Tout) {
-  Vec3 F = p.mass(k) * gravity + p.fext(k);
-  Vec3 T{0, 0, 0};
-  // only k's own loads are read, no other particle's state: the pass that gathers can
-  // also begin the next step (finish_step with a fused start)
-  for (Index e = inc.off(k); e < inc.off(k + 1); ++e) {
-    const LoadEntry entry = inc.load(e);
-    const int kind = static_cast<int>(entry & 3u);
-    const Index at = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
-    F += la.sign[kind & 1] * vec3_at(la.F[kind] + at, stride);
-    T += vec3_at(la.T[kind] + at, stride);
-  }
-  Fout = F;
-  Tout = T;
-}
-
-/// gather_particle for the W particles k0.., their loops interleaved: each particle's sum
-/// is a chain of dependent additions in its fixed order, one entry after another, so one
-/// particle at a time waits on the adder; W chains side by side do not (bitwise the same
-/// sums: each particle's own order is kept).
+/// Step 5b: the gathered loads of the W particles k0..: each one's gravity and external
+/// force, then its pairs (as first, then as second) and its bonds, always in the same order
+/// (IncidenceView). One loop over one list: each entry's kind picks its arrays and sign by
+/// index, without a branch (a multiplication by -1 is exact: F + (-1) f is F - f bit for
+/// bit). Only the particles' own loads are read, no other particle's state: the pass that
+/// gathers can also begin the next step (finish_step with a fused start). The W particles'
+/// loops are interleaved: each sum is a chain of dependent additions, and W chains side by
+/// side do not wait on one another as one particle after another would; each particle's
+/// own order is kept, so the sums are bitwise those of one particle at a time (W = 1).
 template <int W>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, Vec3* F, Vec3* T) {

@@ -270,7 +270,7 @@ TEST_CASE("geometry candidates: a plane and a roller moving onto resting particl
   }
 }
 
-// The gather's order (kernels::gather_particle, IncidenceView): each particle sums its
+// The gather's order (kernels::gather_particles, IncidenceView): each particle sums its
 // pairs as first, then as second (both in pair order), then its bonds (in bond order),
 // taking F and Ti where it is first, -F and Tj where it is second. build_load_list's
 // entries are checked one by one on a small case, and the gather's sums bit for bit
@@ -339,9 +339,24 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
       if (bond_j[m] == k) { Fw -= bF[m]; Tw += bTj[m]; }
     }
     Vec3 Fg, Tg;
-    kernels::gather_particle(pv, kernels::load_arrays(c, b), inc, g, k, Fg, Tg);
+    kernels::gather_particles<1>(pv, kernels::load_arrays(c, b), inc, g, k, &Fg, &Tg);
     INFO("particle " << k);
     CHECK(std::memcmp(&Fg, &Fw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Tg, &Tw, sizeof(Vec3)) == 0);
+  }
+  // the particles' loops interleaved (4 at once, 2 at once from particle 1), with lists of
+  // uneven lengths (1, 3, 0 and 8 of the same entries): each particle's sum is the one it
+  // makes alone, bit for bit
+  for (const std::vector<Index>& uneven : {off, std::vector<Index>{0, 1, 4, 4, 12}}) {
+    kernels::IncidenceView v = inc;
+    v.off = {const_cast<Index*>(uneven.data()), n + 1};
+    Vec3 F1[4], T1[4], F4[4], T4[4], F2[2], T2[2];
+    for (Index k = 0; k < n; ++k) kernels::gather_particles<1>(pv, kernels::load_arrays(c, b), v, g, k, &F1[k], &T1[k]);
+    kernels::gather_particles<4>(pv, kernels::load_arrays(c, b), v, g, 0, F4, T4);
+    kernels::gather_particles<2>(pv, kernels::load_arrays(c, b), v, g, 1, F2, T2);
+    CHECK(std::memcmp(F4, F1, sizeof(F1)) == 0);
+    CHECK(std::memcmp(T4, T1, sizeof(T1)) == 0);
+    CHECK(std::memcmp(F2, F1 + 1, sizeof(F2)) == 0);
+    CHECK(std::memcmp(T2, T1 + 1, sizeof(T2)) == 0);
   }
 }
