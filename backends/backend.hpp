@@ -12,9 +12,6 @@
 #include <algorithm>
 #include <atomic>
 #include <thread>
-#include <condition_variable>
-#include <memory>
-#include <mutex>
 #include <limits>
 
 #include "culm/config.hpp"
@@ -274,123 +271,16 @@ inline void cpu_relax() {
 }  // namespace detail
 
 /// Spins of parallel_max_then's barrier before it yields the CPU (about 20 us of pauses,
-/// as culm's GOMP_SPINCOUNT), and of a team's idle threads before they yield.
+/// as culm's GOMP_SPINCOUNT).
 constexpr int kBarrierSpins = 1000;
-/// Yields of a team's idle thread, after its spins, before it sleeps until the next job.
-constexpr int kTeamYields = 200;
-
-namespace detail {
-/// Waits, spinning with pauses for kBarrierSpins rounds, then yielding the CPU, until
-/// done() holds.
-template <class Done>
-void spin_until(const Done& done) {
-  for (int spin = 0; !done(); ++spin) {
-    if (spin < kBarrierSpins) cpu_relax();
-    else std::this_thread::yield();
-  }
-}
-
-/// Host threads kept from one job to the next, for parallel_max_then: the caller is thread
-/// 0, nt - 1 threads of the team's own wait for the next job. An OpenMP parallel region
-/// wakes its team at the start and joins it at the end with a futex system call each time,
-/// even where no thread sleeps (libgomp, GCC 12); on a virtual machine a system call costs
-/// about 1 us, a tenth of a small sweep's step. Here a job is handed over through one
-/// atomic counter, on which the idle threads spin (kBarrierSpins pauses, kTeamYields
-/// yields); only then do they sleep on a condition variable, and only a job that finds a
-/// sleeper makes a system call. Each calling thread has its own team (host_team).
-class Team {
- public:
-  using Job = void (*)(void* ctx, int k, int nt);
-  explicit Team(int nt) : nt_(nt) {
-    workers_.reserve(static_cast<std::size_t>(nt - 1));
-    for (int k = 1; k < nt; ++k) workers_.emplace_back([this, k] { work(k); });
-  }
-  ~Team() {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stop_ = true;
-      epoch_.fetch_add(1, std::memory_order_release);
-    }
-    wake_.notify_all();
-    for (auto& t : workers_) t.join();
-  }
-  Team(const Team&) = delete;
-  Team& operator=(const Team&) = delete;
-  int size() const { return nt_; }
-  /// job(ctx, k, nt) on every thread k of the team, k = 0 in the caller; returns when all
-  /// are done.
-  void run(Job job, void* ctx) {
-    job_ = job;
-    ctx_ = ctx;
-    done_.store(0, std::memory_order_relaxed);
-    bool sleeping;
-    {
-      // uncontended: an atomic exchange, no system call
-      std::lock_guard<std::mutex> lock(mutex_);
-      epoch_.fetch_add(1, std::memory_order_release);
-      sleeping = sleepers_ > 0;
-    }
-    if (sleeping) wake_.notify_all();
-    job(ctx, 0, nt_);
-    spin_until([&] { return done_.load(std::memory_order_acquire) == nt_ - 1; });
-  }
-
- private:
-  void work(int k) {
-    std::uint64_t seen = 0;
-    for (;;) {
-      for (int spin = 0;; ++spin) {
-        if (epoch_.load(std::memory_order_acquire) != seen) break;
-        if (spin < kBarrierSpins) {
-          cpu_relax();
-        } else if (spin < kBarrierSpins + kTeamYields) {
-          std::this_thread::yield();
-        } else {
-          std::unique_lock<std::mutex> lock(mutex_);
-          ++sleepers_;
-          wake_.wait(lock, [&] { return epoch_.load(std::memory_order_acquire) != seen; });
-          --sleepers_;
-          break;
-        }
-      }
-      seen = epoch_.load(std::memory_order_acquire);
-      if (stop_) return;
-      job_(ctx_, k, nt_);
-      done_.fetch_add(1, std::memory_order_acq_rel);
-    }
-  }
-  const int nt_;
-  std::vector<std::thread> workers_;
-  Job job_ = nullptr;
-  void* ctx_ = nullptr;
-  alignas(64) std::atomic<std::uint64_t> epoch_{0};   ///< one more per job (and at the end)
-  alignas(64) std::atomic<int> done_{0};              ///< the workers that finished the job
-  std::mutex mutex_;
-  std::condition_variable wake_;
-  int sleepers_ = 0;   ///< under mutex_
-  bool stop_ = false;  ///< set under mutex_ before the last epoch
-};
-
-/// The calling thread's team of nt threads (made at the first call, and again when nt
-/// changes; its threads end with the calling thread).
-inline Team& host_team(int nt) {
-  thread_local std::unique_ptr<Team> team;
-  if (!team || team->size() != nt) {
-    team.reset();
-    team = std::make_unique<Team>(nt);
-  }
-  return *team;
-}
-}  // namespace detail
 
 /// Two loops, the second after every item of the first is done: f1(i, acc) for i in [0,
 /// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. The first loop's range is
 /// cut evenly among the threads, in order (thread k takes the k-th stretch); the second's
 /// items are dealt one at a time to whichever thread asks next (few items of uneven cost:
-/// the thread that left the barrier first takes more). OpenMP backend: on the calling
-/// thread's team (detail::Team, as many threads as OpenMP's parallel regions have; the
-/// calling thread alone inside a parallel region), with a barrier of its own between the
-/// loops; a job and a barrier cost no system call where the threads are waiting. The
+/// the thread that left the barrier first takes more). OpenMP: one parallel region with a
+/// barrier of its own between the loops (a region wakes the team, which with the passive
+/// wait policy takes a few microseconds; the barrier costs less, and no system call); the
 /// other backends: two loops. Host execution spaces (the functors are called with host data).
 template <class F1, class F2, class T>
 void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, const F2& f2, Max<T> r) {
@@ -398,38 +288,31 @@ void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, cons
   T total = Op::init();
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   (void)label;
-  const int threads = omp_in_parallel() ? 1 : std::min(omp_get_max_threads(), Balance::kMaxThreads);
-  if (threads < 2) {
-    for (Index i = 0; i < n1; ++i) f1(i, total);
-    for (Index i = 0; i < n2; ++i) f2(i, total);
-    r.ref = total;
-    return;
-  }
-  struct Shared {
-    const F1& f1;
-    const F2& f2;
-    Index n1, n2;
-    alignas(64) std::atomic<Index> next{0};
-    alignas(64) std::atomic<int> arrived{0};
-    T local[Balance::kMaxThreads] = {};
-  } sh{f1, f2, n1, n2};
-  const auto job = [](void* ctx, int k, int nt) {
-    Shared& s = *static_cast<Shared*>(ctx);
+  std::atomic<Index> next{0};
+  std::atomic<int> arrived{0};
+#pragma omp parallel
+  {
+    const int nt = omp_get_num_threads(), k = omp_get_thread_num();
     T local = Op::init();
-    const Index chunk = s.n1 / nt, extra = s.n1 % nt;
-    const Index b = k * chunk + std::min<Index>(k, extra), e = b + chunk + (k < extra ? 1 : 0);
-    for (Index i = b; i < e; ++i) s.f1(i, local);
-    // the barrier
-    if (s.arrived.fetch_add(1, std::memory_order_acq_rel) + 1 < nt)
-      detail::spin_until([&] { return s.arrived.load(std::memory_order_acquire) >= nt; });
-    for (Index i = s.next.fetch_add(1, std::memory_order_relaxed); i < s.n2;
-         i = s.next.fetch_add(1, std::memory_order_relaxed))
-      s.f2(i, local);
-    s.local[k] = local;
-  };
-  detail::Team& team = detail::host_team(threads);
-  team.run(job, &sh);
-  for (int k = 0; k < threads; ++k) Op::join(total, sh.local[k]);
+    const auto run = [&](Index n, const auto& f) {
+      const Index chunk = n / nt, extra = n % nt;
+      const Index b = k * chunk + std::min<Index>(k, extra), e = b + chunk + (k < extra ? 1 : 0);
+      for (Index i = b; i < e; ++i) f(i, local);
+    };
+    run(n1, f1);
+    // the barrier: libgomp's makes a futex wake (a system call, about 1 us on this kind of
+    // VM) on every barrier, with or without a waiting thread; this one spins, then yields
+    // the CPU while it waits (as the passive policy would, for a thread held up elsewhere)
+    if (arrived.fetch_add(1, std::memory_order_acq_rel) + 1 < nt)
+      for (int spin = 0; arrived.load(std::memory_order_acquire) < nt; ++spin) {
+        if (spin < kBarrierSpins) detail::cpu_relax();
+        else std::this_thread::yield();
+      }
+    for (Index i = next.fetch_add(1, std::memory_order_relaxed); i < n2; i = next.fetch_add(1, std::memory_order_relaxed))
+      f2(i, local);
+#pragma omp critical(culm_reduce)
+    Op::join(total, local);
+  }
 #else
   (void)label;
   for (Index i = 0; i < n1; ++i) f1(i, total);

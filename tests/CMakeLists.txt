@@ -7,10 +7,9 @@ target_compile_options(culm_tests PRIVATE ${CULM_WARNINGS})
 target_compile_definitions(culm_tests PRIVATE
   CULM_SOURCE_DIR="${CMAKE_SOURCE_DIR}" CULM_BINARY="$<TARGET_FILE:culm>")
 add_dependencies(culm_tests culm)
-# --warn NoTests: a ctest entry whose name matches no test case fails instead of passing empty;
-# TIMEOUT: a test that hangs (a lost wake-up of the sweep's team) fails after 15 min
+# --warn NoTests: a ctest entry whose name matches no test case fails instead of passing empty
 catch_discover_tests(culm_tests WORKING_DIRECTORY ${CMAKE_BINARY_DIR} EXTRA_ARGS --warn NoTests
-  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2" TIMEOUT 900)
+  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2")
 
 # Backends agree: the same bending run with this build and a reference build (openmp),
 # compared frame by frame to 1e-12 relative. setup.sh passes the reference when it exists.

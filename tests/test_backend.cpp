@@ -7,8 +7,6 @@
 #include <string>
 #include <vector>
 #include <algorithm>
-#include <chrono>
-#include <thread>
 
 #include "backends/backend.hpp"
 
@@ -152,61 +150,4 @@ TEST_CASE("parallel_max_then: each item of both loops once, the second loop afte
   for (Index i = 0; i < n1; ++i) wrong += first[i] != 20;
   for (Index e = 0; e < n2; ++e) wrong += second[e] != 20;
   CHECK(wrong == 0);
-}
-
-namespace {
-/// One parallel_max_then of n1 items, then n2: whether each item ran once and the largest
-/// value came back.
-bool max_then_once(Index n1, Index n2) {
-  std::vector<int> first(static_cast<std::size_t>(n1), 0), second(static_cast<std::size_t>(n2), 0);
-  int* f = first.data();
-  int* s = second.data();
-  double mx = -1;
-  culm::backend::parallel_max_then(
-      "test::max_then_once", n1, [=](Index i, double& m) { f[i] += 1; m = std::max(m, static_cast<double>(i)); },
-      n2, [=](Index e, double& m) { s[e] += 1; m = std::max(m, static_cast<double>(n1 + e)); },
-      culm::backend::Max<double>(mx));
-  bool ok = mx == static_cast<double>(n1 + n2 - 1);
-  for (int c : first) ok = ok && c == 1;
-  for (int c : second) ok = ok && c == 1;
-  return ok;
-}
-}  // namespace
-
-TEST_CASE("parallel_max_then's team: kept from call to call, woken after its threads went to sleep, made again "
-          "for another thread count, one for each calling thread",
-          "[backend]") {
-  // The OpenMP backend runs parallel_max_then on a team of host threads kept from one call to
-  // the next (backend::detail::Team): its idle threads spin, then yield, then sleep until
-  // the next job. A wake-up lost on the way to sleep would hang this test (ctest's timeout).
-  const int threads = culm::backend::concurrency();
-  for (int call = 0; call < 200; ++call) CHECK(max_then_once(1000 + call, call % 7));
-  // long enough for the idle threads to be asleep (kBarrierSpins pauses, kTeamYields yields)
-  for (int nap = 0; nap < 3; ++nap) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    CHECK(max_then_once(5000, 3));
-  }
-#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-  // another thread count: a new team, then the old count again
-  culm::backend::set_threads(3);
-  CHECK(culm::backend::concurrency() == 3);
-  for (int call = 0; call < 20; ++call) CHECK(max_then_once(3000, 5));
-  culm::backend::set_threads(threads);
-  for (int call = 0; call < 20; ++call) CHECK(max_then_once(3000, 5));
-  // two calling threads at once (a design's runs on worker threads): a team each
-  std::vector<int> ok(2, 0);
-  std::vector<std::thread> callers;
-  for (int c = 0; c < 2; ++c)
-    callers.emplace_back([&ok, c, threads] {
-      culm::backend::set_threads(threads);
-      bool all = true;
-      for (int call = 0; call < 100; ++call) all = max_then_once(2000 + c, 4) && all;
-      ok[static_cast<std::size_t>(c)] = all ? 1 : 0;
-    });
-  for (auto& t : callers) t.join();
-  CHECK(ok[0] == 1);
-  CHECK(ok[1] == 1);
-#else
-  (void)threads;
-#endif
 }
