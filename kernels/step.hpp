@@ -981,7 +981,15 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
                   double vmax, Finish mode, Span<Vec3> tip_ref, Span<Index> bad, const SweepPlan& plan,
                   bool& broke) {
   const double vmax2 = vmax * vmax;
-  const auto pairs = [&](Index m0, Index m1) {
+  // The three kernels' closures hold copies of the views (by value), which nothing writes
+  // while the stretches run. Captured by reference, every thread read them through
+  // pointers to the caller's locals (Simulation::step's, on the master thread's stack) and
+  // reloaded them after each store the compiler could not tell apart from them; the other
+  // thread then missed on those lines (perf, settle-dense at 2 threads in a build with a
+  // thread team of culm's own: the hottest instruction, 7 % of the samples, was the load of
+  // the table view's size). Copies: settle-fall at 2 threads 0.955 of the time, tube12x100
+  // 0.983 (alternating).
+  const auto pairs = [=](Index m0, Index m1) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
@@ -999,7 +1007,7 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
     if (c.capsules) pair_range<Law, W, true>(p, c, tab, dt, m0, m1);
     else pair_range<Law, W, false>(p, c, tab, dt, m0, m1);
   };
-  const auto bonds = [&](Index m0, Index m1) -> int {
+  const auto bonds = [=](Index m0, Index m1) -> int {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
@@ -1013,7 +1021,7 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
-  const auto finish = [&](Index blk, double& m) {
+  const auto finish = [=](Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
       if (math::takes_wide_registers())
