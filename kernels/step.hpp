@@ -793,24 +793,18 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   const Vec3T<Real<W>> F = in_lanes(Fs), T = in_lanes(Ts);
   BodyLanes<W> s = load_body<W>(p, k0);
   // with a Verlet start to follow, the kick's angular velocities would be overwritten
-  // there (start_lanes sets every moving lane's): not computed, and the start's checked
-  const bool restart = mode == Finish::KickStart && scheme == Scheme::Verlet;
-  kick_lanes<W>(s, dt, scheme, F, T, !restart);
+  // there (start_lanes sets every moving lane's): not computed. The check follows the
+  // start, which changes no velocity otherwise (an Euler start only drifts), with the
+  // speed after the kick.
+  kick_lanes<W>(s, dt, scheme, F, T, !(mode == Finish::KickStart && scheme == Scheme::Verlet));
   const Real<W> v2 = norm2(s.v);
-  if (!restart) {
-    const auto ok = check_lanes<W>(s, v2, vmax2);
-    for (int l = 0; l < W; ++l)
-      if (!lane(ok, l)) worst = k0 + l + 1;
-  }
   if (mode == Finish::KickStart) {
     const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, F, T);
     for (int l = 0; l < W; ++l) m = lane(d2, l) > m ? lane(d2, l) : m;
   }
-  if (restart) {
-    const auto ok = check_lanes<W>(s, v2, vmax2);
-    for (int l = 0; l < W; ++l)
-      if (!lane(ok, l)) worst = k0 + l + 1;
-  }
+  const auto ok = check_lanes<W>(s, v2, vmax2);
+  for (int l = 0; l < W; ++l)
+    if (!lane(ok, l)) worst = k0 + l + 1;
   store_body<W>(p, k0, s, mode == Finish::KickStart);
 }
 
