@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -123,10 +124,20 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
     start[cell_of[k] + 1]++;
   }
   for (long c = 0; c < ncell; ++c) start[c + 1] += start[c];
-  std::vector<int> members(static_cast<std::size_t>(n));
+  // the members cell by cell, each with what the first test reads: the 27 cells' members
+  // of a particle are then 9 runs of consecutive entries (no gathers from the stores)
+  struct Member {
+    double x, y, z, rb;
+    int world, j;
+  };
+  constexpr Index kGroup = 4;
+  std::vector<Member> members(static_cast<std::size_t>(n + kGroup));   // kGroup - 1 entries to read past the end
   {
     std::vector<Index> fill(start.begin(), start.end() - 1);
-    for (Index k = 0; k < n; ++k) members[fill[cell_of[k]]++] = static_cast<int>(k);
+    for (Index k = 0; k < n; ++k) {
+      const Vec3 x = P.x[k];
+      members[fill[cell_of[k]]++] = Member{x.x, x.y, x.z, P.radius[k] + P.hl[k], P.world[k], static_cast<int>(k)};
+    }
   }
   // i's candidates j > i, in two steps: the bounding spheres of the 27 cells' members
   // tested without a branch (a candidate's index is written always, and counted where
@@ -154,16 +165,22 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
         ++nruns;
       }
     }
-    if (near.size() < members_seen) near.resize(members_seen);
+    if (near.size() < members_seen + kGroup) near.resize(members_seen + kGroup);
     std::size_t nn = 0;
-    for (int r = 0; r < nruns; ++r)
-      for (Index m = runs[r][0]; m < runs[r][1]; ++m) {
-        const int j = members[m];
-        const double rc = rbi + P.radius[j] + P.hl[j];
-        const bool keep = (j > i) & (P.world[j] == wi) & !(norm2(P.x[j] - xi) >= rc * rc);
-        near[nn] = j;
-        nn += keep ? 1 : 0;
-      }
+    // kGroup members at a time (the entries past a run's end masked off): a run of up to
+    // kGroup members, the usual case, is one turn of a loop whose end is predicted
+    for (int r = 0; r < nruns; ++r) {
+      const Index m1 = runs[r][1];
+      for (Index m = runs[r][0]; m < m1; m += kGroup)
+        for (Index u = 0; u < kGroup; ++u) {
+          const Member& q = members[m + u];
+          const double rc = rbi + q.rb;
+          const double dx = q.x - xi.x, dy = q.y - xi.y, dz = q.z - xi.z;
+          const bool keep = (m + u < m1) & (q.j > i) & (q.world == wi) & !(dx * dx + dy * dy + dz * dz >= rc * rc);
+          near[nn] = q.j;
+          nn += keep ? 1 : 0;
+        }
+    }
     if (nn == 0) return;
     const kernels::Segment si = kernels::capsule_segment(xi, rotate(P.q[i], Vec3{0, 0, 1}), P.hl[i]);
     for (std::size_t q = 0; q < nn; ++q) {
@@ -239,30 +256,44 @@ void Simulation::rebuild_neighbours() {
   for (Index k = 0; k < n; ++k) capsules_ = capsules_ || particles.hl[k] > 0;
   const Index np = static_cast<Index>(nbr.size());
 
-  // carry the tangential history over by pair identity (both rows sorted by j)
-  std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
-  std::vector<int> vi(static_cast<std::size_t>(np));
-  if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); }
-  const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
-  for (Index i = 0; i < n; ++i) {
-    Index a = have_old ? pair_off_[i] : 0;
-    const Index ae = have_old ? pair_off_[i + 1] : 0;
-    for (Index e = off[i]; e < off[i + 1]; ++e) {
-      vi[e] = static_cast<int>(i);
-      const int j = nbr[e];
-      while (a < ae && pj_[a] < j) ++a;
-      if (a < ae && pj_[a] == j) shear[e] = shear_[a];
+  const int threads = backend::concurrency();
+  // the rest in two parts that touch different members, side by side where there are
+  // threads (host loops, on the OpenMP backend): the pairs and their carried-over history,
+  // the axis end points and the geometry candidates; the load lists and the sweep's plan
+  const auto pairs_part = [&]() {
+    // carry the tangential history over by pair identity (both rows sorted by j)
+    std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
+    std::vector<int> vi(static_cast<std::size_t>(np));
+    if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); }
+    const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
+    for (Index i = 0; i < n; ++i) {
+      Index a = have_old ? pair_off_[i] : 0;
+      const Index ae = have_old ? pair_off_[i + 1] : 0;
+      for (Index e = off[i]; e < off[i + 1]; ++e) {
+        vi[e] = static_cast<int>(i);
+        const int j = nbr[e];
+        while (a < ae && pj_[a] < j) ++a;
+        if (a < ae && pj_[a] == j) shear[e] = shear_[a];
+      }
     }
-  }
-  pairs_n_ = np;
-  pi_.assign(vi);
-  pj_.assign(nbr);
-  shear_.assign(shear);
-  pair_off_.assign(off);
-  pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
-  // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
-  touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
-  {
+    pairs_n_ = np;
+    pi_.assign(vi);
+    pj_.assign(nbr);
+    shear_.assign(shear);
+    pair_off_.assign(off);
+    pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
+    // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
+    touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
+    std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
+    for (Index k = 0; k < n; ++k) {
+      const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
+      tips[k] = particles.x[k] - a;        // layout of integrate_first
+      tips[n + k] = particles.x[k] + a;
+    }
+    x_ref_.assign(tips);
+    build_geometry_candidates();
+  };
+  const auto loads_part = [&]() {
     // each particle's loads in gather order: its pairs, then its bonds
     std::vector<Index> loff;
     std::vector<kernels::LoadEntry> load;
@@ -270,21 +301,32 @@ void Simulation::rebuild_neighbours() {
     build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
     load_off_.assign(loff);
     load_.assign(load);
+    plan_sweep(off, nbr, threads);
+  };
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  if (threads > 1 && n >= backend::kParallelMin) {
+    // an exception may not leave a section: each part's is kept and thrown after both
+    std::exception_ptr failed[2];
+#pragma omp parallel sections num_threads(2)
+    {
+#pragma omp section
+      try { pairs_part(); } catch (...) { failed[0] = std::current_exception(); }
+#pragma omp section
+      try { loads_part(); } catch (...) { failed[1] = std::current_exception(); }
+    }
+    for (const std::exception_ptr& e : failed)
+      if (e) std::rethrow_exception(e);
+  } else
+#endif
+  {
+    pairs_part();
+    loads_part();
   }
-  plan_sweep(off, nbr);
-  std::vector<Vec3> tips(static_cast<std::size_t>(2 * n));
-  for (Index k = 0; k < n; ++k) {
-    const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);   // as integrate_first
-    tips[k] = particles.x[k] - a;        // layout of integrate_first
-    tips[n + k] = particles.x[k] + a;
-  }
-  x_ref_.assign(tips);
-  build_geometry_candidates();
   ++rebuilds_;
 }
 
-void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr) {
-  sweep_threads_ = backend::concurrency();
+void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr, int threads) {
+  sweep_threads_ = threads;
   const Index nb = bonds.size(), elements = particles.size() + static_cast<Index>(nbr.size()) + nb;
   // one stretch a thread where the work is worth a team (as the passes' loops decide,
   // backend::kParallelMin a thread), else one
@@ -342,7 +384,7 @@ kernels::SweepPlan Simulation::sweep_plan() {
   if (again) {
     pair_off_.to_host();
     pj_.to_host();
-    plan_sweep(pair_off_.to_vector(), pj_.to_vector());
+    plan_sweep(pair_off_.to_vector(), pj_.to_vector(), backend::concurrency());
   }
   kernels::SweepPlan s;
   s.pair_end = sweep_.pair_end.span();

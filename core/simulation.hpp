@@ -231,8 +231,8 @@ class Simulation {
   std::vector<double> sweep_cost_, sweep_work_, sweep_time_;
   std::vector<Index> sweep_cuts_;
   Index sweep_steps_ = 0;
-  /// Plans the sweep for the current thread count from the pair rows off, nbr (the host's).
-  void plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr);
+  /// Plans the sweep for `threads` threads from the pair rows off, nbr (the host's).
+  void plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr, int threads);
   kernels::SweepPlan sweep_plan();
   Array<kernels::LoadEntry> load_;
   Array<Vec3> x_ref_;
