@@ -727,11 +727,11 @@ def report():
     ph = [s for s in RESULTS if s.code == "culm" and s.ok() and s.phases]
     if ph:
         out += ["", "Where culm's time goes (--json phases, share of the time loop; median run): integrate = first "
-                "half kick and drift, neighbours = list builds, pairs = particle contacts, bonds, finish = gather, "
+                "half kick and drift, neighbours = list builds (and reference shifts instead of a build), pairs = particle contacts, bonds, finish = gather, "
                 "geometry contacts, second kick; sweep = pairs, bonds and finish in one pass over the particles (one thread). Bytes per element-step: culm's own bytes/element (its stores, "
                 "lists and history: every array is read or written at least once per step, so this is a lower "
                 "bound of the traffic), times the loop rate = the bandwidth it needs at least.", "",
-                "| workload | threads | integrate | neighbours (builds) | pairs | bonds | finish | sweep "
+                "| workload | threads | integrate | neighbours (builds, shifts) | pairs | bonds | finish | sweep "
                 "| bytes/element-step | GB/s at least | triad GB/s |",
                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for s in ph:
@@ -739,7 +739,7 @@ def report():
             keys = ["integrate_s", "neighbours_s", "pairs_s", "bonds_s", "finish_s", "sweep_s"]
             tot = sum(p.get(k, 0) for k in keys) or 1.0
             sh = [f"{100 * p.get(k, 0) / tot:.0f} %" for k in keys]
-            sh[1] += f" ({p.get('neighbour_builds', '?')})"
+            sh[1] += f" ({p.get('neighbour_builds', '?')}, {p.get('neighbour_shifts', '?')})"
             bpe = statistics.median(s.bytes) / s.elements if s.bytes and s.elements else None
             lr = s.loop_rate()
             tri = [t["gbs"] for t in TRIAD if t["threads"] == s.np and t["mib"] >= 16]

@@ -152,7 +152,7 @@ int main(int argc, char** argv) {
             .num("bonds_broken_tension", r.broken_tension).num("bonds_broken_shear", r.broken_shear)
             .num("kinetic_energy_J", r.kinetic_energy).num("wall_s", r.wall_s)
             .num("element_steps_per_s", r.element_steps_per_s).num("bytes", static_cast<double>(r.bytes))
-            .obj("phases", culm::phase_json(r.phases, r.rebuilds, r.split)).num("candidate_pairs", r.pairs)
+            .obj("phases", culm::phase_json(r.phases, r.rebuilds, r.shifts, r.split)).num("candidate_pairs", r.pairs)
             .num("pairs_touching", r.touching)
             .str("result", r.result.string()).str("backend", culm::backend::name())
             .num("threads", culm::backend::concurrency());

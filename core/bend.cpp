@@ -285,6 +285,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   res.phases = sim.phase_times();
   res.split = sim.thread_split();
   res.rebuilds = sim.rebuilds();
+  res.shifts = sim.reference_shifts();
   res.element_steps_per_s = res.wall_s > 0 ? static_cast<double>(res.elements) * res.steps / res.wall_s : 0;
   Index intact;
   sim.bonds.count(intact, res.broken_tension, res.broken_shear);
@@ -348,7 +349,7 @@ Json bend_json(const BendResult& r) {
   j.obj("bonds_broken_by_pair", bp).obj("bond_utilisation", bu).num("force_drops", r.force_drops).num("pieces", r.pieces)
       .num("phi0_deg", r.phi0_deg).num("steps", r.steps).num("dt", r.dt).num("wall_s", r.wall_s)
       .num("element_steps_per_s", r.element_steps_per_s).num("bytes", static_cast<double>(r.bytes))
-      .obj("phases", phase_json(r.phases, r.rebuilds, r.split)).str("result", r.result.string());
+      .obj("phases", phase_json(r.phases, r.rebuilds, r.shifts, r.split)).str("result", r.result.string());
   return j;
 }
 }  // namespace culm

@@ -56,6 +56,7 @@ struct BendResult {
   Simulation::PhaseTimes phases;  ///< wall time per phase of the step (s)
   Simulation::Split split;        ///< the loops' split among threads at the end
   Index rebuilds = 0;             ///< neighbour list builds
+  Index shifts = 0;               ///< neighbour list reference shifts instead of a build
   double phi0_deg = 0;
   std::string sample_kind;
   std::filesystem::path result;

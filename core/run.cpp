@@ -176,6 +176,7 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   r.phases = sim.phase_times();
   r.split = sim.thread_split();
   r.rebuilds = sim.rebuilds();
+  r.shifts = sim.reference_shifts();
   r.pairs = sim.candidate_pairs();
   r.touching = sim.touching_pairs();
   if (w) {
@@ -186,10 +187,11 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   return r;
 }
 
-Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulation::Split& split) {
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, Index shifts, const Simulation::Split& split) {
   Json j;
   j.num("integrate_s", t.integrate).num("neighbours_s", t.neighbours).num("pairs_s", t.pairs)
-      .num("bonds_s", t.bonds).num("finish_s", t.finish).num("sweep_s", t.sweep).num("neighbour_builds", rebuilds);
+      .num("bonds_s", t.bonds).num("finish_s", t.finish).num("sweep_s", t.sweep).num("neighbour_builds", rebuilds)
+      .num("neighbour_shifts", shifts);
   if (!split.pairs.empty() || !split.bonds.empty() || !split.finish.empty() || !split.sweep.empty()) {
     Json s;
     if (!split.pairs.empty()) s.nums("pairs", split.pairs);

@@ -32,6 +32,7 @@ struct RunSummary {
   Simulation::PhaseTimes phases;  ///< wall time per phase of the step (s)
   Simulation::Split split;        ///< the loops' split among threads at the end
   Index rebuilds = 0;             ///< neighbour list builds
+  Index shifts = 0;               ///< neighbour list reference shifts instead of a build
   Index pairs = 0, touching = 0;  ///< candidate pairs and pairs in contact at the end
   std::filesystem::path result;
 };
@@ -39,7 +40,7 @@ struct RunSummary {
 /// The `--json` object of the per-phase wall times, the neighbour builds and, at 2 threads
 /// or more, each loop's split among the threads (shares of its range: "split").
 class Json;
-Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, const Simulation::Split& split = {});
+Json phase_json(const Simulation::PhaseTimes& t, Index rebuilds, Index shifts, const Simulation::Split& split = {});
 
 /// Shows percent, steps per second and time left on a terminal (stderr), twice a second.
 class Progress {

@@ -291,6 +291,7 @@ void Simulation::rebuild_neighbours() {
       tips[n + k] = particles.x[k] + a;
     }
     x_ref_.assign(tips);
+    ref_shift_ = Vec3{};
     build_geometry_candidates();
   };
   const auto loads_part = [&]() {
@@ -323,6 +324,47 @@ void Simulation::rebuild_neighbours() {
     loads_part();
   }
   ++rebuilds_;
+}
+
+bool Simulation::shift_references(double geometry_moved) {
+  // A pair's distance changes by at most the difference of its particles' displacements,
+  // so the pair lists hold while every reference point's displacement less any one common
+  // vector c stays within a half skin. c: the centre of the displacements' bounding box
+  // (half its diagonal bounds them too loosely: a falling bed's spread is along z, its
+  // jitter widens the box in x and y). Shifted only where that leaves a
+  // quarter of the half skin to move in (else the next step would ask again), and where
+  // the geometry candidates still hold: each particle has then moved at most a half skin
+  // plus the total shift, which with the geometries' displacement must stay within a skin.
+  particles.to_host();
+  x_ref_.to_host();
+  const Index n = particles.size();
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  Vec3 lo{inf, inf, inf}, hi{-inf, -inf, -inf};
+  const auto take = [&](const Vec3& d) {
+    for (int a = 0; a < 3; ++a) { lo[a] = std::min(lo[a], d[a]); hi[a] = std::max(hi[a], d[a]); }
+  };
+  // the reference points as integrate_first measures them: a sphere's centre, a capsule's
+  // two axis ends
+  const auto each = [&](auto&& f) {
+    for (Index k = 0; k < n; ++k) {
+      if (particles.hl[k] == 0) { f(particles.x[k] - x_ref_[k]); continue; }
+      const Vec3 a = particles.hl[k] * kernels::particle_axis(particles.q[k]);
+      f(particles.x[k] - a - x_ref_[k]);
+      f(particles.x[k] + a - x_ref_[n + k]);
+    }
+  };
+  each(take);
+  const Vec3 c = 0.5 * (lo + hi);
+  const double room = 0.375 * skin_;
+  if (norm(ref_shift_ + c) + geometry_moved > 0.5 * skin_) return false;
+  double m2 = 0;
+  each([&](const Vec3& d) { m2 = std::max(m2, norm2(d - c)); });
+  if (!(m2 <= room * room)) return false;
+  for (Index k = 0; k < 2 * n; ++k) x_ref_[k] += c;
+  x_ref_.to_device();
+  ref_shift_ += c;
+  ++shifts_;
+  return true;
 }
 
 void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr, int threads) {
@@ -746,7 +788,11 @@ void Simulation::step(bool read_after) {
   time_ += dt_;
   ++steps_;
   const int G = static_cast<int>(geometries.size());
-  if (rebuild_due_ || maxd2 > 0.25 * skin_ * skin_ || (G > 0 && geometry_moved() > 0.5 * skin_))
+  // the geometry candidates hold while the particles' displacement (at most a half skin
+  // from the references, plus their shift) and the geometries' add up to a skin
+  const double moved = G > 0 ? geometry_moved() : 0.0;
+  if (rebuild_due_ || moved + norm(ref_shift_) > 0.5 * skin_ ||
+      (maxd2 > 0.25 * skin_ * skin_ && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();
   upload_geometry();
   phase_.neighbours += clock.lap();

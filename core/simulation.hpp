@@ -136,6 +136,11 @@ class Simulation {
   /// The sweep's stretches: 0, one a thread (the tests ask for others; the results are the
   /// same whatever the count).
   int sweep_stretches = 0;
+  /// Whether a step whose particles moved a half skin since the last neighbour build may
+  /// move the build's reference points by the particles' common displacement instead of
+  /// building again (shift_references; the lists and the results are the same either way,
+  /// which the tests compare).
+  bool shift_lists = true;
 
   /// Computes dt (or checks a given one against the bound: std::invalid_argument),
   /// copies to the execution space and builds the neighbour list. Call once before step().
@@ -163,6 +168,8 @@ class Simulation {
   /// Force the particles exerted on geometry g during the last step (world frame).
   Vec3 geometry_force(int g) const { return geo_force_[g]; }
   Index rebuilds() const { return rebuilds_; }
+  /// How many times the reference points were shifted instead of a neighbour build.
+  Index reference_shifts() const { return shifts_; }
   /// Wall time spent in each phase of the step since initialize (s), for the profile of
   /// `--json`: a few clock reads per step, next to microseconds to milliseconds of work.
   /// A sweep (one thread) is timed as a whole: sweep holds it, and pairs, bonds and finish
@@ -201,7 +208,9 @@ class Simulation {
   double dt_ = 0, time_ = 0, skin_ = 0;
   std::int64_t steps_ = 0;
   bool initialized_ = false;
-  Index rebuilds_ = 0;
+  Index rebuilds_ = 0, shifts_ = 0;
+  Vec3 ref_shift_;   ///< the reference points' shift since the last build (shift_references)
+  bool shift_references(double geometry_moved);
   bool rebuild_due_ = false;    ///< a bond broke while bonded pairs are kept out of the contact search
   bool ahead_ = false;          ///< the next step's start is done (step(false))
   bool capsules_ = true;        ///< some particle has hl > 0 (at the last neighbour build)

@@ -360,3 +360,108 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     CHECK(std::memcmp(T2, T1 + 1, sizeof(T2)) == 0);
   }
 }
+
+// Simulation::shift_references: where the particles have moved together since the last
+// build, the build's reference points move by their common displacement instead of a new
+// build (a pair's distance changes only by the difference of its particles'
+// displacements). The lists then hold every touching pair, and the state is bitwise that
+// of building every time (a zero load adds nothing, and the lists' touching pairs come in
+// the same order); a wall ahead of the bed, which only the absolute displacement brings
+// nearer, is met on the same step.
+TEST_CASE("reference shift: a bed drifting as one onto walls is stepped on fewer builds, every touching pair "
+          "listed, the state bitwise that of building every time",
+          "[neighbors][geometry]") {
+  const Material A = T::internode(), S = T::steel();
+  struct Run {
+    std::vector<Vec3> x, v, w;
+    std::vector<Quat> q;
+    std::vector<Vec3> walls;
+    Index builds = 0, shifts = 0;
+    int missing = 0, touching = 0;
+    bool hit[2] = {false, false};   ///< whether the floor, the wall felt a force at some step
+  };
+  // head_on: two halves of the bed, 1 mm apart, drift towards each other instead: no
+  // common shift holds their lists, and a shift that left the lists too little room would
+  // miss the pairs across
+  const auto run = [&](bool shift, bool head_on) {
+    Simulation sim;
+    T::setup_tables(sim, {A, S}, T::coefficients(0.5, 0.5, 0.05));
+    sim.settings.gravity = Vec3{0, 0, -9.81};
+    std::mt19937_64 rng(7);
+    auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+    // 6 x 6 x 4 elements (spheres, and capsules along x in every other layer) drifting at
+    // (0.8, 0.5, -1.2) m/s with 2 % jitter and spins, a floor and a side wall ahead
+    const double r = 0.8e-3, p = 2.0 * r + 0.1e-3;
+    const Vec3 drift{0.8, 0.5, -1.2};
+    for (int iz = 0; iz < 4; ++iz)
+      for (int iy = 0; iy < 6; ++iy)
+        for (int ix = 0; ix < 6; ++ix) {
+          const bool cap = iz % 2 == 1;
+          if (cap && ix % 2 == 1) continue;
+          // head on: the halves 1 mm apart (more than the skin: no pair across is listed at first)
+          const double gap_x = head_on && ix >= 3 ? 1.0e-3 : 0.0;
+          const Vec3 x{(ix + (cap ? 1.0 : 0.5)) * p + gap_x, (iy + 0.5) * p, 2e-3 + (iz + 0.5) * p};
+          const Vec3 v = (head_on ? (ix < 3 ? 1.0 : -1.0) * Vec3{drift.x, 0, 0} : drift) +
+                         0.02 * Vec3{U(-1, 1), U(-1, 1), U(-1, 1)};
+          const Vec3 w{U(-200, 200), U(-200, 200), U(-200, 200)};
+          sim.particles.add(cap ? T::capsule(sim, 0, x, Vec3{1, 0, 0}, r, 2 * p - 0.1e-3, v, w)
+                                : T::sphere(sim, 0, x, r, v, w));
+        }
+    sim.geometries.push_back(T::plane(1, Vec3{0, 0, 0}, Vec3{0, 0, 1}));
+    sim.geometries.push_back(T::plane(1, Vec3{6 * p + 1.5e-3 + (head_on ? 1.0e-3 : 0.0), 0, 0}, Vec3{-1, 0, 0}));
+    sim.shift_lists = shift;
+    sim.initialize();
+    Run out;
+    const Index builds0 = sim.rebuilds();
+    // 2 ms: the bed reaches the floor (2 mm below at 1.2 m/s) and the wall (1.5 mm ahead at 0.8 m/s)
+    while (sim.time() < 2.5e-3) {
+      sim.step();
+      for (int g = 0; g < 2; ++g) out.hit[g] = out.hit[g] || norm(sim.geometry_force(g)) > 0;
+      if (!shift) continue;
+      const PairList touching = brute(sim, 0.0);
+      const PairList c = sim.candidate_list();
+      for (const auto& pr : touching) out.missing += std::binary_search(c.begin(), c.end(), pr) ? 0 : 1;
+      out.touching += static_cast<int>(touching.size());
+    }
+    sim.particles.to_host();
+    const ParticleStore& P = sim.particles;
+    for (Index i = 0; i < P.size(); ++i) {
+      out.x.push_back(P.x[i]); out.v.push_back(P.v[i]); out.w.push_back(P.w[i]); out.q.push_back(P.q[i]);
+    }
+    for (std::size_t g = 0; g < sim.geometries.size(); ++g) out.walls.push_back(sim.geometry_force(static_cast<int>(g)));
+    out.builds = sim.rebuilds() - builds0;
+    out.shifts = sim.reference_shifts();
+    return out;
+  };
+  const auto same = [](const auto& a, const auto& b) {
+    return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])) == 0;
+  };
+  const auto check_same = [&](const Run& a, const Run& b) {
+    CHECK(same(a.x, b.x));
+    CHECK(same(a.v, b.v));
+    CHECK(same(a.w, b.w));
+    CHECK(same(a.q, b.q));
+    CHECK(same(a.walls, b.walls));
+  };
+  {
+    const Run shifted = run(true, false), built = run(false, false);
+    INFO("drift: builds " << shifted.builds << " with " << shifted.shifts << " shifts, " << built.builds
+                          << " without");
+    CHECK(built.shifts == 0);
+    CHECK(shifted.shifts >= 5);
+    CHECK(shifted.builds < built.builds);
+    CHECK(shifted.missing == 0);
+    CHECK(shifted.touching > 100);   // the bed did reach the floor and the wall
+    CHECK(built.hit[0]);
+    CHECK(built.hit[1]);
+    check_same(shifted, built);
+  }
+  {
+    const Run shifted = run(true, true), built = run(false, true);
+    INFO("head on: builds " << shifted.builds << " with " << shifted.shifts << " shifts, " << built.builds
+                            << " without");
+    CHECK(shifted.missing == 0);
+    CHECK(shifted.touching > 100);   // the halves met
+    check_same(shifted, built);
+  }
+}
