@@ -331,10 +331,10 @@ bool Simulation::shift_references(double geometry_moved) {
   // so the pair lists hold while every reference point's displacement less any one common
   // vector c stays within a half skin. c: the centre of the displacements' bounding box
   // (half its diagonal bounds them too loosely: a falling bed's spread is along z, its
-  // jitter widens the box in x and y). Shifted only where that leaves a
-  // quarter of the half skin to move in (else the next step would ask again), and where
-  // the geometry candidates still hold: each particle has then moved at most a half skin
-  // plus the total shift, which with the geometries' displacement must stay within a skin.
+  // jitter widens the box in x and y). Shifted only where that leaves a quarter of the
+  // half skin to move in (else the next step would ask again), and where the geometry
+  // candidates still hold: each particle has then moved at most a half skin plus the
+  // total shift, which with the geometries' displacement must stay within a skin.
   particles.to_host();
   x_ref_.to_host();
   const Index n = particles.size();
