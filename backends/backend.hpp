@@ -29,6 +29,14 @@
 #endif
 #define CULM_LAMBDA [=]
 #endif
+// A loop over a kernel's lanes unrolled whole, so that per-lane locals live in registers.
+#if defined(__CUDACC__) || defined(__HIPCC__)
+#define CULM_UNROLL_LANES _Pragma("unroll")
+#elif defined(__GNUC__)
+#define CULM_UNROLL_LANES _Pragma("GCC unroll 8")
+#else
+#define CULM_UNROLL_LANES
+#endif
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP || defined(_OPENMP)
 #include <omp.h>
 #endif

@@ -14,7 +14,7 @@ std::string version_string() {
   switch (math::dispatch_path()) {
     case math::DispatchPath::Avx2: lanes += " (AVX2 copy"; break;
     case math::DispatchPath::Avx2Wide: lanes += " (AVX2 copy, AVX-512 registers in bonds and finish"; break;
-    case math::DispatchPath::Avx512: lanes += " (AVX-512 copy of bonds and capsule pairs; AVX2 elsewhere"; break;
+    case math::DispatchPath::Avx512: lanes += " (AVX-512 copy of bonds, capsule pairs and capsules' final pass; AVX2 elsewhere"; break;
     default: break;
   }
   if (run != built) lanes += "; built for " + std::to_string(built) + ")";

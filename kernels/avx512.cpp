@@ -1,20 +1,22 @@
 /// \file avx512.cpp
-/// Two kernels of kernels/step.hpp compiled for AVX-512 in 8 lanes, which a build for the
+/// Three kernels of kernels/step.hpp compiled for AVX-512 in 8 lanes, which a build for the
 /// default x86-64 target takes at run time where the CPU has AVX-512 F, VL and DQ
 /// (backends/pack.hpp: DispatchPath::Avx512): the bond update (compute_bonds with
-/// BondV2Law) and the capsule pair loop (with HertzMindlinLaw). This file alone is compiled
-/// with -mavx2 -mavx512f -mavx512vl -mavx512dq and, like every file, -ffp-contract=off:
-/// each lane computes what the scalar code does, bit for bit (the kernels' width tests
-/// compare every path).
+/// BondV2Law), the capsule pair loop (with HertzMindlinLaw) and, for capsules, the final
+/// pass over the particles (finish_block with HertzMindlinLaw: the gather, the walls and
+/// rollers, the kicks and the next step's start, whose Richardson rotation is most of it).
+/// This file alone is compiled with -mavx2 -mavx512f -mavx512vl -mavx512dq and, like every
+/// file, -ffp-contract=off: each lane computes what the scalar code does, bit for bit (the
+/// kernels' width tests compare every path).
 ///
 /// Every inline function and template instantiated here would otherwise be a weak symbol
 /// shared with the files compiled for the default target, and the linker would keep one
 /// copy of each, perhaps this file's, which a CPU without AVX-512 cannot run. So culm's
 /// headers are read here with the namespace culm renamed: nothing of culm in this object
-/// shares a name with the rest. The four entries below are its only external names (the
+/// shares a name with the rest. The five entries below are its only external names (the
 /// test avx512_object_symbols lists the object's symbols and fails on any other): the two
-/// kernels over all bonds or pairs, and over a range of them in the calling thread
-/// (sweep_step).
+/// kernels over all bonds or pairs, over a range of them in the calling thread
+/// (sweep_step), and the final pass over one block of particles.
 #if !(defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__))
 #error "kernels/avx512.cpp is compiled with -mavx2 -mavx512f -mavx512vl -mavx512dq"
 #endif
@@ -49,4 +51,10 @@ extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, 
                                                   long m1) {
   K::pair_range<K::HertzMindlinLaw, 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), as<K::TableView>(tab), dt, m0,
                                              m1);
+}
+
+extern "C" void culm_avx512_finish_block_hm(const void* args, long blk, double* m) {
+  const K::FinishArgs& a = as<K::FinishArgs>(args);
+  K::finish_block<K::HertzMindlinLaw, 8>(a.p, a.c, a.b, a.inc, a.gv, a.tab, a.gravity, a.dt, a.scheme, a.vmax2, a.mode,
+                                         a.tip_ref, a.bad, blk, *m);
 }

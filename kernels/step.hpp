@@ -18,7 +18,8 @@
 #if CULM_HAVE_WIDE_DISPATCH && CULM_HAVE_AVX512_OBJECT
 // The kernels compiled for AVX-512 in 8 lanes (kernels/avx512.cpp), each on this file's
 // views and options (the same types under another namespace name there): compute_bonds
-// with BondV2Law and the capsule pair loop with HertzMindlinLaw.
+// with BondV2Law, the capsule pair loop with HertzMindlinLaw and the final pass over a
+// block of capsules (finish_block with HertzMindlinLaw).
 extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, const void* opt, void* bal);
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal);
 // the same on the pairs or bonds [m0, m1) rounded to whole batches of 8 (sweep_step), in
@@ -26,6 +27,8 @@ extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const
 extern "C" int culm_avx512_bond_range_v2(const void* p, const void* b, double dt, const void* opt, long m0, long m1);
 extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, const void* tab, double dt, long m0,
                                                   long m1);
+// finish_block with HertzMindlinLaw on block blk of a FinishArgs, in the calling thread
+extern "C" void culm_avx512_finish_block_hm(const void* args, long blk, double* m);
 #endif
 
 namespace culm::kernels {
@@ -649,13 +652,6 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
           {kPair, kPair, kBond, kBond},
           {1.0, -1.0}};
 }
-/// The vector whose x component is at p and whose components are `stride` bytes apart
-/// (an IncidenceView entry's element).
-CULM_INLINE Vec3 vec3_at(const char* p, Index stride) {
-  const auto at = [](const char* q) { return *reinterpret_cast<const double*>(q); };
-  return {at(p), at(p + stride), at(p + 2 * stride)};
-}
-
 /// Step 5b: the gathered loads of the W particles k0..: each one's gravity and external
 /// force, then its pairs (as first, then as second) and its bonds, always in the same order
 /// (IncidenceView). One loop over one list: each entry's kind picks its arrays and sign by
@@ -664,28 +660,46 @@ CULM_INLINE Vec3 vec3_at(const char* p, Index stride) {
 /// gathers can also begin the next step (finish_step with a fused start). The W particles'
 /// loops are interleaved: each sum is a chain of dependent additions, and W chains side by
 /// side do not wait on one another as one particle after another would; each particle's
-/// own order is kept, so the sums are bitwise those of one particle at a time (W = 1).
+/// own order is kept, so the sums are bitwise those of one particle at a time (W = 1). The
+/// sums are locals, in registers: kept in F and T, each entry's addition waited on the
+/// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass,
+/// settle-fall 0.97).
 template <int W>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, Vec3* F, Vec3* T) {
+  // the sums in locals (registers once the lane loops are unrolled), not in F and T: a sum
+  // kept in memory waits on its own store at every entry
+  double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
   Index e0[W], n[W], most = 0;
+CULM_UNROLL_LANES
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
-    F[l] = p.mass(k) * gravity + p.fext(k);
-    T[l] = Vec3{0, 0, 0};
+    const Vec3 f0 = p.mass(k) * gravity + p.fext(k);
+    fx[l] = f0.x; fy[l] = f0.y; fz[l] = f0.z;
+    tx[l] = 0; ty[l] = 0; tz[l] = 0;
     e0[l] = inc.off(k);
     n[l] = inc.off(k + 1) - e0[l];
     most = n[l] > most ? n[l] : most;
   }
+  const auto at = [](const char* q) { return *reinterpret_cast<const double*>(q); };
   for (Index q = 0; q < most; ++q)
+CULM_UNROLL_LANES
     for (int l = 0; l < W; ++l) {
       if (q >= n[l]) continue;
       const LoadEntry entry = inc.load(e0[l] + q);
       const int kind = static_cast<int>(entry & 3u);
-      const Index at = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
-      F[l] += la.sign[kind & 1] * vec3_at(la.F[kind] + at, stride);
-      T[l] += vec3_at(la.T[kind] + at, stride);
+      const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
+      const char* f = la.F[kind] + off;
+      const char* t = la.T[kind] + off;
+      const double sg = la.sign[kind & 1];
+      fx[l] += sg * at(f); fy[l] += sg * at(f + stride); fz[l] += sg * at(f + 2 * stride);
+      tx[l] += at(t); ty[l] += at(t + stride); tz[l] += at(t + 2 * stride);
     }
+CULM_UNROLL_LANES
+  for (int l = 0; l < W; ++l) {
+    F[l] = Vec3{fx[l], fy[l], fz[l]};
+    T[l] = Vec3{tx[l], ty[l], tz[l]};
+  }
 }
 
 /// Step 6: particle i against its candidate geometries (planes and rollers): the load on
@@ -772,7 +786,10 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
                               Index blk, Index& worst, double& m) {
   using namespace math;
   Vec3 Fs[W], Ts[W];
-  gather_particles<W>(p, la, inc, gravity, k0, Fs, Ts);
+  if constexpr (W > 4)
+    for (int h = 0; h < W; h += 4) gather_particles<4>(p, la, inc, gravity, k0 + h, Fs + h, Ts + h);
+  else
+    gather_particles<W>(p, la, inc, gravity, k0, Fs, Ts);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     if (gv.off(k + 1) > gv.off(k)) {
@@ -807,6 +824,23 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
     if (!lane(ok, l)) worst = k0 + l + 1;
   store_body<W>(p, k0, s, mode == Finish::KickStart);
 }
+
+/// finish_block's arguments but the block, in one place (the AVX-512 entry takes them so).
+struct FinishArgs {
+  ParticleView p;
+  PairView c;
+  BondView b;
+  IncidenceView inc;
+  GeomView gv;
+  TableView tab;
+  Vec3 gravity;
+  double dt;
+  Scheme scheme;
+  double vmax2;
+  Finish mode;
+  Span<Vec3> tip_ref;
+  Span<Index> bad;
+};
 
 /// One block of kSensorBlock particles of finish_step, W at a time (a short last block's
 /// remainder one by one).
@@ -848,6 +882,18 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_dispatched_copy<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+    // capsules in 8 lanes (their rotation is most of the pass); a bed of spheres, whose pass
+    // is the gather, ran 3 % slower so (settle-fall)
+    if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
+      if (c.capsules && math::takes_avx512()) {
+        const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
+        backend::parallel_reduce("culm::finish_step", nb, [&fa](Index blk, double& m) {
+          culm_avx512_finish_block_hm(&fa, blk, &m);
+        }, backend::Max<double>(maxd2), kSensorBlock, bal);
+        return maxd2;
+      }
+#endif
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
         finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
@@ -1015,9 +1061,17 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
-  const auto finish = [=](Index blk, double& m) {
+  const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
+  const auto finish = [=, &fa](Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
+#if CULM_HAVE_AVX512_OBJECT
+      if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
+        if (c.capsules && math::takes_avx512()) {   // as finish_step
+          culm_avx512_finish_block_hm(&fa, blk, &m);
+          return;
+        }
+#endif
       if (math::takes_wide_registers())
         [&]() CULM_TARGET_AVX2_WIDE {
           finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
