@@ -84,6 +84,18 @@ CULM_INLINE math::Vec3T<math::Real<W>> load_lanes(Span<Vec3> v, Index k0) {
     return {P(__builtin_shufflevector(ab_x, c.v, 0, 1, 2, 5)), P(__builtin_shufflevector(ab_y, c.v, 0, 1, 2, 6)),
             P(__builtin_shufflevector(ab_z, c.v, 0, 1, 4, 7))};
   }
+  if constexpr (W == 8) {
+    const double* p = &v(k0).x;
+    const math::Real<8> a = math::load_run<8>(p), b = math::load_run<8>(p + 8), c = math::load_run<8>(p + 16);
+    // a = x0 y0 z0 x1 y1 z1 x2 y2 | b = z2 x3 y3 z3 x4 y4 z4 x5 | c = y5 z5 x6 y6 z6 x7 y7 z7
+    using P = math::Real<8>;
+    const auto ab_x = __builtin_shufflevector(a.v, b.v, 0, 3, 6, 9, 12, 15, 0, 0);
+    const auto ab_y = __builtin_shufflevector(a.v, b.v, 1, 4, 7, 10, 13, 0, 0, 0);
+    const auto ab_z = __builtin_shufflevector(a.v, b.v, 2, 5, 8, 11, 14, 0, 0, 0);
+    return {P(__builtin_shufflevector(ab_x, c.v, 0, 1, 2, 3, 4, 5, 10, 13)),
+            P(__builtin_shufflevector(ab_y, c.v, 0, 1, 2, 3, 4, 8, 11, 14)),
+            P(__builtin_shufflevector(ab_z, c.v, 0, 1, 2, 3, 4, 9, 12, 15))};
+  }
 #endif
   return {math::from_lanes<W>([&](int l) { return v(k0 + l).x; }),
           math::from_lanes<W>([&](int l) { return v(k0 + l).y; }),
@@ -124,6 +136,67 @@ CULM_INLINE void store_lanes(Span<Vec3> v, Index k0, const math::Vec3T<math::Rea
   }
 }
 
+#if CULM_HAVE_PACK
+/// The 4 x 4 block of doubles whose rows are a, b, c, d, transposed in place (four
+/// quaternions, one a row, into their w, x, y, z lanes, and back).
+CULM_INLINE void transpose4(math::Real<4>& a, math::Real<4>& b, math::Real<4>& c, math::Real<4>& d) {
+  const auto t0 = __builtin_shufflevector(a.v, b.v, 0, 4, 2, 6), t1 = __builtin_shufflevector(a.v, b.v, 1, 5, 3, 7);
+  const auto t2 = __builtin_shufflevector(c.v, d.v, 0, 4, 2, 6), t3 = __builtin_shufflevector(c.v, d.v, 1, 5, 3, 7);
+  using P = math::Real<4>;
+  a = P(__builtin_shufflevector(t0, t2, 0, 1, 4, 5));
+  b = P(__builtin_shufflevector(t1, t3, 0, 1, 4, 5));
+  c = P(__builtin_shufflevector(t0, t2, 2, 3, 6, 7));
+  d = P(__builtin_shufflevector(t1, t3, 2, 3, 6, 7));
+}
+#endif
+/// Quaternions k0..k0 + W - 1 of q in lanes, and back: for 4 and 8 lanes whole rows and
+/// transposes instead of one load (store) per component.
+template <int W>
+CULM_INLINE math::QuatT<math::Real<W>> load_quats(Span<Quat> q, Index k0) {
+  static_assert(sizeof(Quat) == 4 * sizeof(double), "a Quat is four consecutive doubles");
+#if CULM_HAVE_PACK
+  if constexpr (W == 4 || W == 8) {
+    const double* p = &q(k0).w;
+    math::Real<4> h[W / 4][4];
+    for (int g = 0; g < W / 4; ++g) {
+      for (int r = 0; r < 4; ++r) h[g][r] = math::load_run<4>(p + 16 * g + 4 * r);
+      transpose4(h[g][0], h[g][1], h[g][2], h[g][3]);
+    }
+    if constexpr (W == 4) return {h[0][0], h[0][1], h[0][2], h[0][3]};
+    else {
+      const auto join = [&](int r) { return math::Real<8>(__builtin_shufflevector(h[0][r].v, h[1][r].v, 0, 1, 2, 3, 4, 5, 6, 7)); };
+      return {join(0), join(1), join(2), join(3)};
+    }
+  }
+#endif
+  return {math::from_lanes<W>([&](int l) { return q(k0 + l).w; }), math::from_lanes<W>([&](int l) { return q(k0 + l).x; }),
+          math::from_lanes<W>([&](int l) { return q(k0 + l).y; }), math::from_lanes<W>([&](int l) { return q(k0 + l).z; })};
+}
+template <int W>
+CULM_INLINE void store_quats(Span<Quat> q, Index k0, const math::QuatT<math::Real<W>>& s) {
+#if CULM_HAVE_PACK
+  if constexpr (W == 4 || W == 8) {
+    double* p = &q(k0).w;
+    for (int g = 0; g < W / 4; ++g) {
+      math::Real<4> r[4];
+      const auto part = [&](const math::Real<W>& a) {
+        if constexpr (W == 4) return a;
+        else return g == 0 ? math::Real<4>(__builtin_shufflevector(a.v, a.v, 0, 1, 2, 3))
+                           : math::Real<4>(__builtin_shufflevector(a.v, a.v, 4, 5, 6, 7));
+      };
+      r[0] = part(s.w); r[1] = part(s.x); r[2] = part(s.y); r[3] = part(s.z);
+      transpose4(r[0], r[1], r[2], r[3]);
+      for (int k = 0; k < 4; ++k) math::store_run<4>(p + 16 * g + 4 * k, r[k]);
+    }
+    return;
+  }
+#endif
+  for (int l = 0; l < W; ++l) {
+    Quat& o = q(k0 + l);
+    o.w = math::lane(s.w, l); o.x = math::lane(s.x, l); o.y = math::lane(s.y, l); o.z = math::lane(s.z, l);
+  }
+}
+
 template <int W>
 CULM_INLINE BodyLanes<W> load_body(const ParticleView& p, Index k0) {
   using namespace math;
@@ -134,10 +207,9 @@ CULM_INLINE BodyLanes<W> load_body(const ParticleView& p, Index k0) {
   s.L = load_lanes<W>(p.L, k0);
   s.w = load_lanes<W>(p.w, k0);
   s.ii = load_lanes<W>(p.inv_inertia, k0);
-  s.q = {from_lanes<W>([&](int l) { return p.q(k0 + l).w; }), from_lanes<W>([&](int l) { return p.q(k0 + l).x; }),
-         from_lanes<W>([&](int l) { return p.q(k0 + l).y; }), from_lanes<W>([&](int l) { return p.q(k0 + l).z; })};
-  s.mass = from_lanes<W>([&](int l) { return p.mass(k0 + l); });
-  s.hl = from_lanes<W>([&](int l) { return p.hl(k0 + l); });
+  s.q = load_quats<W>(p.q, k0);
+  s.mass = load_run<W>(&p.mass(k0));
+  s.hl = load_run<W>(&p.hl(k0));
   s.moving = from_lanes<W>([&](int l) { return p.frozen(k0 + l) ? 0.0 : 1.0; }) != R(0.0);
   return s;
 }
@@ -152,11 +224,13 @@ CULM_INLINE void store_body(const ParticleView& p, Index k0, const BodyLanes<W>&
   store_lanes<W>(p.w, k0, s.w);
   if (!all) return;
   store_lanes<W>(p.x, k0, s.x);
-  for (int l = 0; l < W; ++l) {
-    Quat& o = p.q(k0 + l);
-    o.w = lane(s.q.w, l); o.x = lane(s.q.x, l); o.y = lane(s.q.y, l); o.z = lane(s.q.z, l);
-    if (lane(s.hl, l) != 0) p.axis(k0 + l) = lane_of<W>(s.axis, l);
-  }
+  store_quats<W>(p.q, k0, s.q);
+  // a sphere's axis is not kept (start_lanes): stored whole where every lane is a capsule
+  const auto caps = s.hl != Real<W>(0.0);
+  if (!any(!caps)) store_lanes<W>(p.axis, k0, s.axis);
+  else
+    for (int l = 0; l < W; ++l)
+      if (lane(s.hl, l) != 0) p.axis(k0 + l) = lane_of<W>(s.axis, l);
 }
 
 /// Step 1 for particles s (W lanes): first half kick with their loads F, T and drift
