@@ -43,6 +43,7 @@ void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_k
     st.skin = s.number("skin", 0.0, Range::nonnegative());
     st.integrator = s.text("integrator", "verlet", {"verlet", "euler"}) == "euler" ? Integrator::Euler : Integrator::Verlet;
     st.max_speed = s.number("max_speed", 500.0, Range::positive());
+    st.sphere_orientation = s.flag("sphere_orientation", true);
     setup.seed = static_cast<std::uint64_t>(s.integer("seed", 0, 0, 2147483647L));
     s.done();
   }

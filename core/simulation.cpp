@@ -780,6 +780,7 @@ void Simulation::step(bool read_after) {
   if (!initialized_) initialize();
   PhaseClock clock;
   kernels::ParticleView p = particles.view();
+  p.sphere_orientation = settings.sphere_orientation;
   const kernels::Scheme scheme = scheme_of(settings.integrator);
   // the start of this step may have been done by the last step's final pass
   const double maxd2 = ahead_ ? ahead_maxd2_ : kernels::integrate_first(p, x_ref_.span(), dt_, scheme, &balance_[0]);

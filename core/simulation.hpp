@@ -84,6 +84,10 @@ struct Settings {
   /// contacts and LAMMPS BPM (`overlay/pair no`); the pair joins the contact search at
   /// the first neighbour build after its bond breaks, which follows at the next step.
   bool bonded_contacts = true;
+  /// false: a sphere's orientation is not integrated and keeps its given value (it enters
+  /// no force or torque of a sphere; LIGGGHTS and LAMMPS keep none). A sphere here has no
+  /// straight part and one moment of inertia.
+  bool sphere_orientation = true;
 };
 
 /// Time-step bounds that follow from materials and bonds (SPEC 4).

@@ -63,7 +63,9 @@ CULM_INLINE CapsuleInertia capsule_inertia(double rho, double r, double h) {
   const double Ia = 0.5 * mc * r * r + 0.8 * mh * r * r;
   const double It = mc * (h * h / 12.0 + r * r / 4.0) +
                     2.0 * mh * (0.4 * r * r + h * h / 4.0 + 3.0 * h * r / 8.0);
-  return {mc + 2.0 * mh, It, Ia};
+  // a sphere (h = 0): one moment, as the integrator tells spheres (the two sums above
+  // agree only to rounding, and a sphere with two moments would turn as a capsule)
+  return {mc + 2.0 * mh, It, h == 0 ? It : Ia};
 }
 
 }  // namespace culm::kernels

@@ -61,6 +61,11 @@ struct BodyLanes {
   math::QuatT<R> q;
   R mass, hl;
   Mask moving;   ///< not frozen
+  /// Whether spheres' orientations are integrated (ParticleView::sphere_orientation); turn:
+  /// whether any lane's is (else q is not read, advanced or written).
+  bool orient_spheres = true, turn = true;
+  /// The lanes that hold a sphere: no straight part, one moment of inertia.
+  CULM_INLINE Mask spheres() const { return (hl == R(0.0)) & (ii.x == ii.y) & (ii.x == ii.z); }
 };
 
 /// Lane l of a vector of W lanes.
@@ -207,9 +212,11 @@ CULM_INLINE BodyLanes<W> load_body(const ParticleView& p, Index k0) {
   s.L = load_lanes<W>(p.L, k0);
   s.w = load_lanes<W>(p.w, k0);
   s.ii = load_lanes<W>(p.inv_inertia, k0);
-  s.q = load_quats<W>(p.q, k0);
   s.mass = load_run<W>(&p.mass(k0));
   s.hl = load_run<W>(&p.hl(k0));
+  s.orient_spheres = p.sphere_orientation;
+  s.turn = s.orient_spheres || any(!s.spheres());
+  if (s.turn) s.q = load_quats<W>(p.q, k0);
   s.moving = from_lanes<W>([&](int l) { return p.frozen(k0 + l) ? 0.0 : 1.0; }) != R(0.0);
   return s;
 }
@@ -224,7 +231,7 @@ CULM_INLINE void store_body(const ParticleView& p, Index k0, const BodyLanes<W>&
   store_lanes<W>(p.w, k0, s.w);
   if (!all) return;
   store_lanes<W>(p.x, k0, s.x);
-  store_quats<W>(p.q, k0, s.q);
+  if (s.turn) store_quats<W>(p.q, k0, s.q);
   // a sphere's axis is not kept (start_lanes): stored whole where every lane is a capsule
   const auto caps = s.hl != Real<W>(0.0);
   if (!any(!caps)) store_lanes<W>(p.axis, k0, s.axis);
@@ -259,14 +266,17 @@ CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index
   const auto iso = s.ii.x == s.ii.z;
   const auto kiso = kick & iso, rich = kick & !iso;
   if (any(kiso)) s.w = select(kiso, omega_from_angmom(s.q, s.L, s.ii), s.w);
-  QuatT<R> q = s.q;
-  if (any(!rich)) q = advance_quat(s.q, s.w, 0.5 * dt);
-  if (any(rich)) {
-    const QuatT<R> qr = richardson(s.q, s.L, s.ii, dt);
-    q = select(rich, qr, q);
-    s.w = select(rich, omega_from_angmom(qr, s.L, s.ii), s.w);
+  if (s.turn) {
+    QuatT<R> q = s.q;
+    if (any(!rich)) q = advance_quat(s.q, s.w, 0.5 * dt);
+    if (any(rich)) {
+      const QuatT<R> qr = richardson(s.q, s.L, s.ii, dt);
+      q = select(rich, qr, q);
+      s.w = select(rich, omega_from_angmom(qr, s.L, s.ii), s.w);
+    }
+    // spheres whose orientation is not kept keep their q, whatever shares their batch
+    s.q = s.orient_spheres ? q : select(s.spheres(), s.q, q);
   }
-  s.q = q;
   const auto sphere = s.hl == R(0.0);
   const V tip0 = load_lanes<W>(tip_ref, k0);
   R d2 = norm2(s.x - tip0);

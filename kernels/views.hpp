@@ -23,6 +23,7 @@ struct ParticleView {
   Span<Vec3> fext;          ///< constant external force (N), added in the gather
   Span<int> type, world;
   Span<unsigned char> frozen;  ///< 1: moves with its given v, w; ignores forces
+  bool sphere_orientation = true;   ///< false: a sphere's orientation is not integrated (it enters no force)
 };
 
 /// Candidate pairs (half list, i < j) with their history and per-pair load buffers.

@@ -208,16 +208,21 @@ struct FinishFixture {
 
 template <int W>
 WidthResult run_width(ParticleStore& P, const BodySnapshot& s0, FinishFixture& fx, double dt, K::Scheme scheme,
-                      double vmax) {
+                      double vmax, bool sphere_orientation = true) {
   WidthResult r;
   const Vec3 g{0, 0, -9.81};
   const culm::backend::Span<Vec3> tips{fx.tips.data(), 2 * fx.n};
+  const auto view = [&] {
+    K::ParticleView v = P.view();
+    v.sphere_orientation = sphere_orientation;
+    return v;
+  };
   body_restore(P, s0);
-  r.d2_start = K::integrate_first<W>(P.view(), tips, dt, scheme);
+  r.d2_start = K::integrate_first<W>(view(), tips, dt, scheme);
   r.start = body_snapshot(P);
   const auto finish = [&](K::Finish mode) {
     std::fill(fx.bad.begin(), fx.bad.end(), 0);
-    return K::finish_step<K::HertzMindlinLaw, W>(P.view(), fx.pairs(), K::BondView{}, fx.incidence(), fx.geometry(),
+    return K::finish_step<K::HertzMindlinLaw, W>(view(), fx.pairs(), K::BondView{}, fx.incidence(), fx.geometry(),
                                                   K::TableView{}, g, dt, scheme, vmax, mode, tips,
                                                   {fx.bad.data(), static_cast<Index>(fx.bad.size())});
   };
@@ -306,6 +311,39 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
           T::on_each_dispatch([&] { compare(run_width<culm::math::kLanes>(P, s0, fx, dt, scheme, vmax)); });
       std::printf("[particle lanes] %s: 75 particles at widths 1, 2, 4, 8 and dispatched as %s: bitwise equal\n",
                   scheme == K::Scheme::Verlet ? "Verlet" : "Euler", paths.c_str());
+
+      // spheres' orientations not integrated (Settings::sphere_orientation = false): each
+      // sphere keeps its q, at every width, whatever shares its batch; every other value,
+      // and the other bodies' q, as with them integrated
+      const WidthResult still = run_width<1>(P, s0, fx, dt, scheme, vmax, false);
+      const auto compare_still = [&](const WidthResult& r) {
+        const std::pair<const BodySnapshot*, const BodySnapshot*> runs[] = {{&r.start, &one.start},
+                                                                           {&r.kick_start, &one.kick_start},
+                                                                           {&r.kick, &one.kick}};
+        for (const auto& [a, b] : runs) {
+          CHECK(T::same_bits(a->x, b->x));
+          CHECK(T::same_bits(a->v, b->v));
+          CHECK(T::same_bits(a->L, b->L));
+          CHECK(T::same_bits(a->w, b->w));
+          CHECK(T::same_bits(a->axis, b->axis));
+          CHECK(T::same_bits(a->f, b->f));
+          for (Index k = 0; k < n; ++k) {
+            INFO("particle " << k);
+            const bool sphere = k % 5 == 0;
+            CHECK(T::same_bits(std::vector<Quat>{a->q[k]}, std::vector<Quat>{sphere ? s0.q[k] : b->q[k]}));
+          }
+        }
+        CHECK(r.d2_start == one.d2_start);
+        CHECK(r.d2_kick_start == one.d2_kick_start);
+        CHECK(r.bad == one.bad);
+      };
+      compare_still(still);
+#if CULM_HAVE_PACK
+      compare_still(run_width<2>(P, s0, fx, dt, scheme, vmax, false));
+      compare_still(run_width<4>(P, s0, fx, dt, scheme, vmax, false));
+      compare_still(run_width<8>(P, s0, fx, dt, scheme, vmax, false));
+#endif
+      T::on_each_dispatch([&] { compare_still(run_width<culm::math::kLanes>(P, s0, fx, dt, scheme, vmax, false)); });
     }
   }
 }
