@@ -746,8 +746,8 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
 /// side do not wait on one another as one particle after another would; each particle's
 /// own order is kept, so the sums are bitwise those of one particle at a time (W = 1). The
 /// sums are locals, in registers: kept in F and T, each entry's addition waited on the
-/// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass,
-/// settle-fall 0.97).
+/// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass;
+/// at 4 lanes no change beyond the noise).
 template <int W>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, Vec3* F, Vec3* T) {
@@ -1145,8 +1145,10 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
+#if CULM_HAVE_WIDE_DISPATCH && CULM_HAVE_AVX512_OBJECT
   const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
-  const auto finish = [=, &fa](Index blk, double& m) {
+#endif
+  const auto finish = [=](Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
