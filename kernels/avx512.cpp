@@ -54,7 +54,5 @@ extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, 
 }
 
 extern "C" void culm_avx512_finish_block_hm(const void* args, long blk, double* m) {
-  const K::FinishArgs& a = as<K::FinishArgs>(args);
-  K::finish_block<K::HertzMindlinLaw, 8>(a.p, a.c, a.b, a.inc, a.gv, a.tab, a.gravity, a.dt, a.scheme, a.vmax2, a.mode,
-                                         a.tip_ref, a.bad, blk, *m);
+  K::finish_block<K::HertzMindlinLaw, 8>(as<K::FinishArgs>(args), blk, *m);
 }

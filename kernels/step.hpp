@@ -909,7 +909,8 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   store_body<W>(p, k0, s, mode == Finish::KickStart);
 }
 
-/// finish_block's arguments but the block, in one place (the AVX-512 entry takes them so).
+/// What finish_block works with besides its block: one struct, built once per step and
+/// handed to every block (the AVX-512 entry takes it by address).
 struct FinishArgs {
   ParticleView p;
   PairView c;
@@ -929,21 +930,27 @@ struct FinishArgs {
 /// One block of kSensorBlock particles of finish_step, W at a time (a short last block's
 /// remainder one by one).
 template <class Law, int W>
-CULM_INLINE void finish_block(const ParticleView& p, const PairView& c, const BondView& b,
-                              const IncidenceView& inc, const GeomView& gv, const TableView& tab, Vec3 gravity,
-                              double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref,
-                              Span<Index> bad, Index blk, double& m) {
+CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
+  const ParticleView& p = a.p;
+  const IncidenceView& inc = a.inc;
+  const GeomView& gv = a.gv;
+  const TableView& tab = a.tab;
+  const Vec3 gravity = a.gravity;
+  const double dt = a.dt, vmax2 = a.vmax2;
+  const Scheme scheme = a.scheme;
+  const Finish mode = a.mode;
+  const Span<Vec3> tip_ref = a.tip_ref;
   for (int g = 0; g < gv.n; ++g) gv.force(blk * gv.n + g) = Vec3{0, 0, 0};
   const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
   Index worst = 0;
   Index k = blk * kSensorBlock;
-  const LoadArrays la = load_arrays(c, b);
+  const LoadArrays la = load_arrays(a.c, a.b);
   for (; k + W <= iend; k += W)
     finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
   for (; k < iend; ++k)
     finish_batch<Law, 1>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
   if (worst > 0) {
-    bad(blk) = worst;
+    a.bad(blk) = worst;
     m = std::numeric_limits<double>::infinity();
   }
 }
@@ -962,7 +969,7 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
                    const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme, double vmax,
                    Finish mode, Span<Vec3> tip_ref, Span<Index> bad, backend::Balance* bal = nullptr) {
   const Index nb = (p.n + kSensorBlock - 1) / kSensorBlock;
-  const double vmax2 = vmax * vmax;
+  const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax * vmax, mode, tip_ref, bad};
   double maxd2 = 0;
 #if CULM_HAVE_WIDE_DISPATCH
   if (math::takes_dispatched_copy<W>()) {
@@ -971,7 +978,6 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
     // is the gather, ran 3 % slower so (settle-fall)
     if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
       if (c.capsules && math::takes_avx512()) {
-        const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
         backend::parallel_reduce("culm::finish_step", nb, [&fa](Index blk, double& m) {
           culm_avx512_finish_block_hm(&fa, blk, &m);
         }, backend::Max<double>(maxd2), kSensorBlock, bal);
@@ -980,17 +986,17 @@ double finish_step(const ParticleView& p, const PairView& c, const BondView& b, 
 #endif
     if (math::takes_wide_registers())
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2_WIDE {
-        finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+        finish_block<Law, 4>(fa, blk, m);
       }, backend::Max<double>(maxd2), kSensorBlock, bal);
     else
       backend::parallel_reduce("culm::finish_step", nb, [=](Index blk, double& m) CULM_TARGET_AVX2 {
-        finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+        finish_block<Law, 4>(fa, blk, m);
       }, backend::Max<double>(maxd2), kSensorBlock, bal);
     return maxd2;
   }
 #endif
   backend::parallel_reduce("culm::finish_step", nb, CULM_LAMBDA(Index blk, double& m) {
-    finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+    finish_block<Law, W>(fa, blk, m);
   }, backend::Max<double>(maxd2), kSensorBlock, bal);
   return maxd2;
 }
@@ -1145,9 +1151,7 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
-#if CULM_HAVE_WIDE_DISPATCH && CULM_HAVE_AVX512_OBJECT
   const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
-#endif
   const auto finish = [=](Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
@@ -1160,16 +1164,16 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
       if (math::takes_wide_registers())
         [&]() CULM_TARGET_AVX2_WIDE {
-          finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+          finish_block<Law, 4>(fa, blk, m);
         }();
       else
         [&]() CULM_TARGET_AVX2 {
-          finish_block<Law, 4>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+          finish_block<Law, 4>(fa, blk, m);
         }();
       return;
     }
 #endif
-    finish_block<Law, W>(p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad, blk, m);
+    finish_block<Law, W>(fa, blk, m);
   };
   // stretch s, in the calling thread: its blocks in order, each after the stretch's pairs
   // and bonds it waits for; the rest of the stretch's ranges at the end
