@@ -104,3 +104,63 @@ TEST_CASE("groups: bad ids or an empty group exit 2 naming the file, the line an
     CHECK(T::files_under(out).empty());
   }
 }
+
+// [simulation] sphere_orientation: true (the default) turns a spinning sphere's quaternion
+// about w by the integrator's angle (a free sphere's w is constant); false leaves it as
+// given, bit for bit, and changes nothing else (positions, velocities).
+TEST_CASE("sphere_orientation: a spinning sphere turns about w by n 2 atan(|w| dt / 2) (rel 1e-10), or keeps its quaternion "
+          "with sphere_orientation = false, the rest bitwise alike",
+          "[scene][integrator]") {
+  T::ScratchDir dir("scene_sphere_orientation");
+  T::write_file(dir.path / "three.data", kData);
+  struct Run {
+    std::vector<culm::math::Quat> q;
+    std::vector<Vec3> x, v, w;
+    double t = 0, dt = 0;
+  };
+  const Vec3 w0{30.0, -20.0, 60.0};   // rad/s
+  const int steps = 300;
+  const auto run = [&](bool orient) {
+    std::string text = deck_text("");
+    const std::string key = "gravity = [0.0, 0.0, -9.81]\n";
+    text.replace(text.find(key), key.size(), key + "sphere_orientation = " + (orient ? "true" : "false") + "\n");
+    T::write_file(dir.path / "orient.toml", text);
+    culm::Deck deck = culm::Deck::load((dir.path / "orient.toml").string());
+    culm::Simulation sim;
+    culm::PhysicsSetup setup;
+    culm::build_scene(deck, sim, setup);
+    CHECK(sim.settings.sphere_orientation == orient);
+    culm::ParticleStore& P = sim.particles;
+    P.w[1] = w0;
+    P.L[1] = w0 * (1.0 / P.inv_inertia[1].x);
+    P.to_device();
+    for (int s = 0; s < steps; ++s) sim.step(s + 1 == steps);
+    P.to_host();
+    Run r;
+    for (Index k = 0; k < P.size(); ++k) {
+      r.q.push_back(P.q[k]); r.x.push_back(P.x[k]); r.v.push_back(P.v[k]); r.w.push_back(P.w[k]);
+    }
+    r.t = sim.time();
+    r.dt = sim.dt();
+    return r;
+  };
+  const Run on = run(true), off = run(false);
+  CHECK(T::same_bits(on.x, off.x));
+  CHECK(T::same_bits(on.v, off.v));
+  CHECK(T::same_bits(on.w, off.w));
+  const culm::math::Quat id{1, 0, 0, 0};
+  for (Index k = 0; k < 3; ++k) CHECK(T::same_bits(std::vector<culm::math::Quat>{off.q[k]}, std::vector<culm::math::Quat>{id}));
+  // each step turns q by 2 atan(|w| dt / 2) about w (normalize(q + dt/2 w (x) q)), the
+  // exact rotation's |w| dt less (|w| dt)^3 / 12: the angle after n steps is n times that
+  // (one axis throughout), rel 1e-10, and within the scheme's bound of |w| t
+  const double wn = culm::math::norm(w0), theta = wn * on.dt;
+  const double a = static_cast<double>(steps) * 2.0 * std::atan(0.5 * theta);
+  const culm::math::Quat& q = on.q[1];
+  const double s2 = std::sqrt(q.x * q.x + q.y * q.y + q.z * q.z);
+  CHECK(a > 0.1);   // turned far enough for the check to mean something
+  CHECK(2.0 * std::atan2(s2, q.w) == Approx(a).epsilon(1e-10));
+  CHECK(std::fabs(a - wn * on.t) < 1.01 * wn * on.t * theta * theta / 12.0);
+  CHECK(q.x / s2 == Approx(w0.x / wn).epsilon(1e-10));
+  CHECK(q.y / s2 == Approx(w0.y / wn).epsilon(1e-10));
+  CHECK(q.z / s2 == Approx(w0.z / wn).epsilon(1e-10));
+}
