@@ -5,6 +5,8 @@
 /// candidate pairs, bonds over bonds, the gather that sums every particle's pair and bond
 /// loads in a fixed order (no atomics: results do not depend on the thread count), and
 /// geometry contacts over particles, which add their loads last.
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #if defined(__AVX512F__) && defined(__AVX512VL__)
 #include <immintrin.h>
@@ -217,7 +219,18 @@ CULM_INLINE BodyLanes<W> load_body(const ParticleView& p, Index k0) {
   s.orient_spheres = p.sphere_orientation;
   s.turn = s.orient_spheres || any(!s.spheres());
   if (s.turn) s.q = load_quats<W>(p.q, k0);
-  s.moving = from_lanes<W>([&](int l) { return p.frozen(k0 + l) ? 0.0 : 1.0; }) != R(0.0);
+  // the W flags read as one word where they fill one: none frozen (the usual case) makes
+  // every lane moving without W byte loads and conversions
+  const auto by_lane = [&] { return from_lanes<W>([&](int l) { return p.frozen(k0 + l) ? 0.0 : 1.0; }) != R(0.0); };
+  if constexpr (W == 4 || W == 8) {
+    using Word = std::conditional_t<W == 4, std::uint32_t, std::uint64_t>;
+    static_assert(sizeof(Word) == W * sizeof(p.frozen(0)), "one flag a byte");
+    Word flags;
+    std::memcpy(&flags, &p.frozen(k0), sizeof flags);
+    s.moving = flags == 0 ? R(0.0) == R(0.0) : by_lane();
+  } else {
+    s.moving = by_lane();
+  }
   return s;
 }
 
@@ -235,7 +248,7 @@ CULM_INLINE void store_body(const ParticleView& p, Index k0, const BodyLanes<W>&
   // a sphere's axis is not kept (start_lanes): stored whole where every lane is a capsule
   const auto caps = s.hl != Real<W>(0.0);
   if (!any(!caps)) store_lanes<W>(p.axis, k0, s.axis);
-  else
+  else if (any(caps))
     for (int l = 0; l < W; ++l)
       if (lane(s.hl, l) != 0) p.axis(k0 + l) = lane_of<W>(s.axis, l);
 }
@@ -476,12 +489,15 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
       const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
       // each lane's parameters, read once; one set for all lanes (one material pair in
       // one world, the usual case) broadcast
+      // (a table of one set: not looked up lane by lane)
       const ContactParams* pl[W];
       bool one_set = true;
-      for (int l = 0; l < W; ++l) {
-        pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
-        one_set = one_set && pl[l] == pl[0];
-      }
+      if (tab.contact.n == 1) pl[0] = &tab.contact(0);
+      else
+        for (int l = 0; l < W; ++l) {
+          pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
+          one_set = one_set && pl[l] == pl[0];
+        }
       ContactLawParams<R> cp;
       R mu_r;
       if (one_set) {
@@ -727,6 +743,7 @@ struct LoadArrays {
   const char* T[4];
   Index stride[4];   ///< bytes from a component to the next: a pair's Vec3, a bond's Vec3Block
   double sign[2];
+  bool pairs_only;   ///< no bonds: every entry a pair's, one stride, one force array
 };
 CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
   const auto bytes = [](const auto* p) { return reinterpret_cast<const char*>(p); };
@@ -734,7 +751,8 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
   return {{bytes(c.F.ptr), bytes(c.F.ptr), bytes(b.F.ptr), bytes(b.F.ptr)},
           {bytes(c.Ti.ptr), bytes(c.Tj.ptr), bytes(b.Ti.ptr), bytes(b.Tj.ptr)},
           {kPair, kPair, kBond, kBond},
-          {1.0, -1.0}};
+          {1.0, -1.0},
+          b.n == 0};
 }
 /// Step 5b: the gathered loads of the W particles k0..: each one's gravity and external
 /// force, then its pairs (as first, then as second) and its bonds, always in the same order
@@ -747,10 +765,17 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
 /// own order is kept, so the sums are bitwise those of one particle at a time (W = 1). The
 /// sums are locals, in registers: kept in F and T, each entry's addition waited on the
 /// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass;
-/// at 4 lanes no change beyond the noise).
+/// at 4 lanes no change beyond the noise). PairsOnly (LoadArrays::pairs_only): every entry a
+/// pair's, so its stride and force array are known, and its addresses take two fewer loads
+/// and four fewer additions.
 template <int W>
+struct LoadSums {
+  double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
+};
+/// Gathers the W particles k0.. into lanes h..h + W - 1 of S.
+template <int W, bool PairsOnly = false, int WS>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
-                                  Index k0, Vec3* F, Vec3* T) {
+                                  Index k0, LoadSums<WS>& S, int h) {
   // the sums in locals (registers once the lane loops are unrolled), not in F and T: a sum
   // kept in memory waits on its own store at every entry
   double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
@@ -772,8 +797,9 @@ CULM_UNROLL_LANES
       if (q >= n[l]) continue;
       const LoadEntry entry = inc.load(e0[l] + q);
       const int kind = static_cast<int>(entry & 3u);
-      const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale, stride = la.stride[kind];
-      const char* f = la.F[kind] + off;
+      const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
+      const Index stride = PairsOnly ? Index(sizeof(double)) : la.stride[kind];
+      const char* f = (PairsOnly ? la.F[0] : la.F[kind]) + off;
       const char* t = la.T[kind] + off;
       const double sg = la.sign[kind & 1];
       fx[l] += sg * at(f); fy[l] += sg * at(f + stride); fz[l] += sg * at(f + 2 * stride);
@@ -781,8 +807,8 @@ CULM_UNROLL_LANES
     }
 CULM_UNROLL_LANES
   for (int l = 0; l < W; ++l) {
-    F[l] = Vec3{fx[l], fy[l], fz[l]};
-    T[l] = Vec3{tx[l], ty[l], tz[l]};
+    S.fx[h + l] = fx[l]; S.fy[h + l] = fy[l]; S.fz[h + l] = fz[l];
+    S.tx[h + l] = tx[l]; S.ty[h + l] = ty[l]; S.tz[h + l] = tz[l];
   }
 }
 
@@ -867,31 +893,38 @@ template <class Law, int W>
 CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc,
                               const GeomView& gv, const TableView& tab, Vec3 gravity,
                               double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref, Index k0,
-                              Index blk, Index& worst, double& m) {
+                              Index blk, Index& worst, math::Real<W>& m) {
   using namespace math;
-  Vec3 Fs[W], Ts[W];
-  if constexpr (W > 4)
-    for (int h = 0; h < W; h += 4) gather_particles<4>(p, la, inc, gravity, k0 + h, Fs + h, Ts + h);
-  else
-    gather_particles<W>(p, la, inc, gravity, k0, Fs, Ts);
+  // the sums component by component (registers once the lane loops are unrolled), put in
+  // lanes without a pass through vectors in memory
+  LoadSums<W> S;
+  if constexpr (W > 4) {
+    for (int h = 0; h < W; h += 4)
+      if (la.pairs_only) gather_particles<4, true>(p, la, inc, gravity, k0 + h, S, h);
+      else gather_particles<4>(p, la, inc, gravity, k0 + h, S, h);
+  } else {
+    if (la.pairs_only) gather_particles<W, true>(p, la, inc, gravity, k0, S, 0);
+    else gather_particles<W>(p, la, inc, gravity, k0, S, 0);
+  }
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     if (gv.off(k + 1) > gv.off(k)) {
       Vec3 Fg, Tg;
       geometry_particle<Law>(p, gv, tab, dt, k, blk, Fg, Tg);
-      Fs[l] += Fg;
-      Ts[l] += Tg;
+      S.fx[l] += Fg.x; S.fy[l] += Fg.y; S.fz[l] += Fg.z;
+      S.tx[l] += Tg.x; S.ty[l] += Tg.y; S.tz[l] += Tg.z;
     }
-    if (mode != Finish::KickStart) { p.f(k) = Fs[l]; p.t(k) = Ts[l]; }
+    if (mode != Finish::KickStart) {
+      p.f(k) = Vec3{S.fx[l], S.fy[l], S.fz[l]};
+      p.t(k) = Vec3{S.tx[l], S.ty[l], S.tz[l]};
+    }
   }
   if (mode == Finish::Store) return;
-  // lane by lane: Fs, Ts were just written component by component, and a whole-vector load
-  // would stall on those stores
-  const auto in_lanes = [](const Vec3* a) {
-    return Vec3T<Real<W>>{from_lanes<W>([&](int l) { return a[l].x; }), from_lanes<W>([&](int l) { return a[l].y; }),
-                          from_lanes<W>([&](int l) { return a[l].z; })};
+  const auto in_lanes = [](const double* x, const double* y, const double* z) {
+    return Vec3T<Real<W>>{from_lanes<W>([&](int l) { return x[l]; }), from_lanes<W>([&](int l) { return y[l]; }),
+                          from_lanes<W>([&](int l) { return z[l]; })};
   };
-  const Vec3T<Real<W>> F = in_lanes(Fs), T = in_lanes(Ts);
+  const Vec3T<Real<W>> F = in_lanes(S.fx, S.fy, S.fz), T = in_lanes(S.tx, S.ty, S.tz);
   BodyLanes<W> s = load_body<W>(p, k0);
   // with a Verlet start to follow, the kick's angular velocities would be overwritten
   // there (start_lanes sets every moving lane's): not computed. The check follows the
@@ -901,7 +934,7 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   const Real<W> v2 = norm2(s.v);
   if (mode == Finish::KickStart) {
     const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, F, T);
-    for (int l = 0; l < W; ++l) m = lane(d2, l) > m ? lane(d2, l) : m;
+    m = select(d2 > m, d2, m);   // each lane's largest so far (a NaN is passed over, as by the block's)
   }
   const auto ok = check_lanes<W>(s, v2, vmax2);
   for (int l = 0; l < W; ++l)
@@ -945,8 +978,11 @@ CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
   Index worst = 0;
   Index k = blk * kSensorBlock;
   const LoadArrays la = load_arrays(a.c, a.b);
+  // the largest displacement lane by lane, taken across the lanes once a block
+  math::Real<W> mw(0.0);
   for (; k + W <= iend; k += W)
-    finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+    finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, mw);
+  for (int l = 0; l < W; ++l) m = math::lane(mw, l) > m ? math::lane(mw, l) : m;
   for (; k < iend; ++k)
     finish_batch<Law, 1>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
   if (worst > 0) {
@@ -1033,18 +1069,25 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   }
   const Index e1 = math::min(b1 * W, c.n);
   Index kept[kPairScan];
+  // the arrays in locals: the stores of kept and of a cleared pair could otherwise alias the
+  // views, whose pointers would be read again at every pair
+  const int* const ci = c.i.ptr;
+  const int* const cj = c.j.ptr;
+  const double* const radius = p.radius.ptr;
+  const Vec3* const x = p.x.ptr;
+  const unsigned char* const touching = c.touching.ptr;
   for (Index s = b0 * W; s < e1; s += kPairScan) {
     const Index se = math::min(s + kPairScan, e1);
     int nk = 0;
     // one pair at a time, without a branch on the test (3 in 4 apart at random: a
     // branch mispredicts); the rare pair that touched and is apart now is cleared
     for (Index m = s; m < se; ++m) {
-      const int i = c.i(m), j = c.j(m);
-      const double rs = p.radius(i) + p.radius(j);
-      const bool near = !(norm2(p.x(j) - p.x(i)) >= rs * rs);
+      const int i = ci[m], j = cj[m];
+      const double rs = radius[i] + radius[j];
+      const bool near = !(norm2(x[j] - x[i]) >= rs * rs);
       kept[nk] = m;
       nk += near ? 1 : 0;
-      if (!near & (c.touching(m) != 0)) clear_pair(c, m);
+      if (!near & (touching[m] != 0)) clear_pair(c, m);
     }
     for (int q = 0; q < nk; q += W) {
       Index k[W];

@@ -275,6 +275,18 @@ TEST_CASE("geometry candidates: a plane and a roller moving onto resting particl
 // taking F and Ti where it is first, -F and Tj where it is second. build_load_list's
 // entries are checked one by one on a small case, and the gather's sums bit for bit
 // against those written out in that order.
+// kernels::gather_particles for W particles k0.., its sums as vectors
+template <int W, bool PairsOnly = false>
+static void gather_into(const kernels::ParticleView& p, const kernels::LoadArrays& la, const kernels::IncidenceView& inc,
+                        Vec3 g, Index k0, Vec3* F, Vec3* T) {
+  kernels::LoadSums<W> S;
+  kernels::gather_particles<W, PairsOnly>(p, la, inc, g, k0, S, 0);
+  for (int l = 0; l < W; ++l) {
+    F[l] = Vec3{S.fx[l], S.fy[l], S.fz[l]};
+    T[l] = Vec3{S.tx[l], S.ty[l], S.tz[l]};
+  }
+}
+
 TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the gather sums them with their signs",
           "[neighbors]") {
   // 4 particles; pairs (i < j) 0:(0,1) 1:(0,2) 2:(1,3) 3:(2,3); bonds 0:(1,0) 1:(2,3)
@@ -339,7 +351,7 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
       if (bond_j[m] == k) { Fw -= bF[m]; Tw += bTj[m]; }
     }
     Vec3 Fg, Tg;
-    kernels::gather_particles<1>(pv, kernels::load_arrays(c, b), inc, g, k, &Fg, &Tg);
+    gather_into<1>(pv, kernels::load_arrays(c, b), inc, g, k, &Fg, &Tg);
     INFO("particle " << k);
     CHECK(std::memcmp(&Fg, &Fw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Tg, &Tw, sizeof(Vec3)) == 0);
@@ -351,13 +363,40 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     kernels::IncidenceView v = inc;
     v.off = {const_cast<Index*>(uneven.data()), n + 1};
     Vec3 F1[4], T1[4], F4[4], T4[4], F2[2], T2[2];
-    for (Index k = 0; k < n; ++k) kernels::gather_particles<1>(pv, kernels::load_arrays(c, b), v, g, k, &F1[k], &T1[k]);
-    kernels::gather_particles<4>(pv, kernels::load_arrays(c, b), v, g, 0, F4, T4);
-    kernels::gather_particles<2>(pv, kernels::load_arrays(c, b), v, g, 1, F2, T2);
+    for (Index k = 0; k < n; ++k) gather_into<1>(pv, kernels::load_arrays(c, b), v, g, k, &F1[k], &T1[k]);
+    gather_into<4>(pv, kernels::load_arrays(c, b), v, g, 0, F4, T4);
+    gather_into<2>(pv, kernels::load_arrays(c, b), v, g, 1, F2, T2);
     CHECK(std::memcmp(F4, F1, sizeof(F1)) == 0);
     CHECK(std::memcmp(T4, T1, sizeof(T1)) == 0);
     CHECK(std::memcmp(F2, F1 + 1, sizeof(F2)) == 0);
     CHECK(std::memcmp(T2, T1 + 1, sizeof(T2)) == 0);
+  }
+  // without bonds (LoadArrays::pairs_only): the pairs' loads alone, the same sums by the
+  // general loop and by the one that knows every entry is a pair's
+  std::vector<Index> offp;
+  std::vector<kernels::LoadEntry> loadp;
+  build_load_list(n, pair_off, pair_j, 0, nullptr, nullptr, offp, loadp);
+  kernels::IncidenceView incp;
+  incp.off = {offp.data(), n + 1};
+  incp.load = {loadp.data(), static_cast<Index>(loadp.size())};
+  kernels::BondView none;
+  const kernels::LoadArrays lp = kernels::load_arrays(c, none);
+  CHECK(lp.pairs_only);
+  CHECK_FALSE(kernels::load_arrays(c, b).pairs_only);
+  Vec3 Fp[4], Tp[4], Fq[4], Tq[4];
+  gather_into<4, true>(pv, lp, incp, g, 0, Fp, Tp);
+  gather_into<4, false>(pv, lp, incp, g, 0, Fq, Tq);
+  for (Index k = 0; k < n; ++k) {
+    Vec3 Fw = P.mass[k] * g + P.fext[k], Tw{0, 0, 0};
+    for (Index e = 0; e < 4; ++e)
+      if (pair_i[e] == k) { Fw += pF[e]; Tw += pTi[e]; }
+    for (Index e = 0; e < 4; ++e)
+      if (pair_j[e] == k) { Fw -= pF[e]; Tw += pTj[e]; }
+    INFO("particle " << k << ", pairs only");
+    CHECK(std::memcmp(&Fp[k], &Fw, sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(&Tp[k], &Tw, sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(&Fq[k], &Fw, sizeof(Vec3)) == 0);
+    CHECK(std::memcmp(&Tq[k], &Tw, sizeof(Vec3)) == 0);
   }
 }
 
