@@ -1047,6 +1047,11 @@ CULM_INLINE void batch_range(Index m0, Index m1, int W, Index& b0, Index& b1) {
 /// How many candidate pairs pair_range's touching pre-pass looks at before it computes
 /// the ones it kept.
 constexpr Index kPairScan = 256;
+/// How many candidate pairs ahead pair_range prefetches a capsule pair's second particle,
+/// and from how many particles on (about 35 MB of state, lists and history at 700 bytes
+/// an element: beyond the caches of the machines culm is measured on).
+constexpr Index kPrefetchPairs = 64;
+constexpr Index kPrefetchFrom = 50000;
 /// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
 /// spheres, kPairScan at a time: a touching pre-pass, a pair at a time, keeps the pairs
 /// whose spheres overlap and clears the others (as pair_lanes does a pair that is apart:
@@ -1064,6 +1069,27 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
   if constexpr (Capsules) {
+#if defined(__GNUC__)
+    // in a world too large for the caches, the second particles' rows kPrefetchPairs
+    // ahead: a packing's partners at several strides are more streams than the hardware
+    // follows (capsules-2e5 0.89 of the time; in capsules-2e4 and the bending sample,
+    // whose data the caches hold, the prefetches cost 1-2 %)
+    if (p.n >= kPrefetchFrom) {
+      for (Index batch = b0; batch < b1; ++batch) {
+        const Index ahead = batch * W + kPrefetchPairs;
+        if (ahead + W <= c.n)
+          for (int l = 0; l < W; ++l) {
+            const Index j = c.j(ahead + l);
+            __builtin_prefetch(&p.x(j));
+            __builtin_prefetch(&p.axis(j));
+            __builtin_prefetch(&p.v(j));
+            __builtin_prefetch(&p.w(j));
+          }
+        pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
+      }
+      return;
+    }
+#endif
     for (Index batch = b0; batch < b1; ++batch) pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
     return;
   }
