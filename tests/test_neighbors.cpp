@@ -340,16 +340,22 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   const Vec3 g{0.1, -0.2, -9.81};
   P.to_device();
   const kernels::ParticleView pv = P.view();
-  for (Index k = 0; k < n; ++k) {
-    Vec3 Fw = P.mass[k] * g + P.fext[k], Tw{0, 0, 0};
+  // particle k's sums written out in the gather's order (with its bonds, or without)
+  const auto written_out = [&](Index k, bool bonds, Vec3& Fw, Vec3& Tw) {
+    Fw = P.mass[k] * g + P.fext[k];
+    Tw = Vec3{0, 0, 0};
     for (Index e = 0; e < 4; ++e)
       if (pair_i[e] == k) { Fw += pF[e]; Tw += pTi[e]; }
     for (Index e = 0; e < 4; ++e)
       if (pair_j[e] == k) { Fw -= pF[e]; Tw += pTj[e]; }
-    for (Index m = 0; m < 2; ++m) {
+    for (Index m = 0; bonds && m < 2; ++m) {
       if (bond_i[m] == k) { Fw += bF[m]; Tw += bTi[m]; }
       if (bond_j[m] == k) { Fw -= bF[m]; Tw += bTj[m]; }
     }
+  };
+  for (Index k = 0; k < n; ++k) {
+    Vec3 Fw, Tw;
+    written_out(k, true, Fw, Tw);
     Vec3 Fg, Tg;
     gather_into<1>(pv, kernels::load_arrays(c, b), inc, g, k, &Fg, &Tg);
     INFO("particle " << k);
@@ -387,11 +393,8 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   gather_into<4, true>(pv, lp, incp, g, 0, Fp, Tp);
   gather_into<4, false>(pv, lp, incp, g, 0, Fq, Tq);
   for (Index k = 0; k < n; ++k) {
-    Vec3 Fw = P.mass[k] * g + P.fext[k], Tw{0, 0, 0};
-    for (Index e = 0; e < 4; ++e)
-      if (pair_i[e] == k) { Fw += pF[e]; Tw += pTi[e]; }
-    for (Index e = 0; e < 4; ++e)
-      if (pair_j[e] == k) { Fw -= pF[e]; Tw += pTj[e]; }
+    Vec3 Fw, Tw;
+    written_out(k, false, Fw, Tw);
     INFO("particle " << k << ", pairs only");
     CHECK(std::memcmp(&Fp[k], &Fw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Tp[k], &Tw, sizeof(Vec3)) == 0);
