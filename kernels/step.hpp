@@ -1070,14 +1070,15 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   batch_range(m0, m1, W, b0, b1);
   if constexpr (Capsules) {
 #if defined(__GNUC__)
-    // in a world too large for the caches, the second particles' rows kPrefetchPairs
-    // ahead: a packing's partners at several strides are more streams than the hardware
-    // follows (capsules-2e5 0.89 of the time; in capsules-2e4 and the bending sample,
-    // whose data the caches hold, the prefetches cost 1-2 %)
+    // in a world too large for the caches, the second particles' rows and the pairs' own
+    // history and loads kPrefetchPairs ahead: a packing's partners at several strides and
+    // the pair arrays are more streams than the hardware follows (capsules-2e5 0.93 of the
+    // time with the rows, 0.94 of that again with the pair arrays; in capsules-2e4 and the
+    // bending sample, whose data the caches hold, the prefetches cost 1-2 %)
     if (p.n >= kPrefetchFrom) {
       for (Index batch = b0; batch < b1; ++batch) {
         const Index ahead = batch * W + kPrefetchPairs;
-        if (ahead + W <= c.n)
+        if (ahead + W <= c.n) {
           for (int l = 0; l < W; ++l) {
             const Index j = c.j(ahead + l);
             __builtin_prefetch(&p.x(j));
@@ -1085,6 +1086,15 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
             __builtin_prefetch(&p.v(j));
             __builtin_prefetch(&p.w(j));
           }
+          // and the batch's own history and loads (W Vec3s: every 64-byte line of them)
+          for (Index b = 0; b < W * Index(sizeof(Vec3)); b += 64) {
+            const Index o = b / Index(sizeof(Vec3));
+            __builtin_prefetch(&c.shear(ahead + o), 1);
+            __builtin_prefetch(&c.F(ahead + o), 1);
+            __builtin_prefetch(&c.Ti(ahead + o), 1);
+            __builtin_prefetch(&c.Tj(ahead + o), 1);
+          }
+        }
         pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
       }
       return;
