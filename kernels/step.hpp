@@ -1069,7 +1069,7 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
   if constexpr (Capsules) {
-#if defined(__GNUC__)
+#if defined(__GNUC__) && !defined(__CUDA_ARCH__) && !defined(__HIP_DEVICE_COMPILE__)   // host code
     // in a world too large for the caches, the second particles' rows and the pairs' own
     // history and loads kPrefetchPairs ahead: a packing's partners at several strides and
     // the pair arrays are more streams than the hardware follows (capsules-2e5 0.93 of the
