@@ -488,8 +488,7 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
       const R inv = 1.0 / (rs * msum);
       const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
       // each lane's parameters, read once; one set for all lanes (one material pair in
-      // one world, the usual case) broadcast
-      // (a table of one set: not looked up lane by lane)
+      // one world, the usual case) broadcast, and a table of one set not looked up
       const ContactParams* pl[W];
       bool one_set = true;
       if (tab.contact.n == 1) pl[0] = &tab.contact(0);
@@ -754,6 +753,12 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
           {1.0, -1.0},
           b.n == 0};
 }
+/// The gathered loads of WS particles, component by component (what finish_batch puts in
+/// lanes).
+template <int WS>
+struct LoadSums {
+  double fx[WS], fy[WS], fz[WS], tx[WS], ty[WS], tz[WS];
+};
 /// Step 5b: the gathered loads of the W particles k0..: each one's gravity and external
 /// force, then its pairs (as first, then as second) and its bonds, always in the same order
 /// (IncidenceView). One loop over one list: each entry's kind picks its arrays and sign by
@@ -763,20 +768,15 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
 /// loops are interleaved: each sum is a chain of dependent additions, and W chains side by
 /// side do not wait on one another as one particle after another would; each particle's
 /// own order is kept, so the sums are bitwise those of one particle at a time (W = 1). The
-/// sums are locals, in registers: kept in F and T, each entry's addition waited on the
+/// sums are locals, in registers: kept in the output arrays, each entry's addition waited on the
 /// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass;
-/// at 4 lanes no change beyond the noise). PairsOnly (LoadArrays::pairs_only): every entry a
-/// pair's, so its stride and force array are known, and its addresses take two fewer loads
-/// and four fewer additions.
-template <int W>
-struct LoadSums {
-  double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
-};
-/// Gathers the W particles k0.. into lanes h..h + W - 1 of S.
+/// at 4 lanes no change beyond the noise). The sums go to lanes h..h + W - 1 of S.
+/// PairsOnly (LoadArrays::pairs_only): every entry a pair's, so its stride and force array
+/// are known, and its addresses take two fewer loads and four fewer additions.
 template <int W, bool PairsOnly = false, int WS>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, LoadSums<WS>& S, int h) {
-  // the sums in locals (registers once the lane loops are unrolled), not in F and T: a sum
+  // the sums in locals (registers once the lane loops are unrolled), not in S: a sum
   // kept in memory waits on its own store at every entry
   double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
   Index e0[W], n[W], most = 0;
@@ -1047,9 +1047,10 @@ CULM_INLINE void batch_range(Index m0, Index m1, int W, Index& b0, Index& b1) {
 /// How many candidate pairs pair_range's touching pre-pass looks at before it computes
 /// the ones it kept.
 constexpr Index kPairScan = 256;
-/// How many candidate pairs ahead pair_range prefetches a capsule pair's second particle,
-/// and from how many particles on (about 35 MB of state, lists and history at 700 bytes
-/// an element: beyond the caches of the machines culm is measured on).
+/// How many candidate pairs ahead pair_range prefetches a capsule pair's second particle
+/// and the pair's history and loads, and from how many particles on (about 35 MB of state,
+/// lists and history at 700 bytes an element: beyond the caches of the machines culm is
+/// measured on).
 constexpr Index kPrefetchPairs = 64;
 constexpr Index kPrefetchFrom = 50000;
 /// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
@@ -1087,8 +1088,8 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
             __builtin_prefetch(&p.w(j));
           }
           // and the batch's own history and loads (W Vec3s: every 64-byte line of them)
-          for (Index b = 0; b < W * Index(sizeof(Vec3)); b += 64) {
-            const Index o = b / Index(sizeof(Vec3));
+          for (Index bytes = 0; bytes < W * Index(sizeof(Vec3)); bytes += 64) {
+            const Index o = bytes / Index(sizeof(Vec3));
             __builtin_prefetch(&c.shear(ahead + o), 1);
             __builtin_prefetch(&c.F(ahead + o), 1);
             __builtin_prefetch(&c.Ti(ahead + o), 1);
