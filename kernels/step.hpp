@@ -897,15 +897,13 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   using namespace math;
   // the sums component by component (registers once the lane loops are unrolled), put in
   // lanes without a pass through vectors in memory
+  // (more than 4 lanes gather as groups of 4)
   LoadSums<W> S;
-  if constexpr (W > 4) {
-    for (int h = 0; h < W; h += 4)
-      if (la.pairs_only) gather_particles<4, true>(p, la, inc, gravity, k0 + h, S, h);
-      else gather_particles<4>(p, la, inc, gravity, k0 + h, S, h);
-  } else {
-    if (la.pairs_only) gather_particles<W, true>(p, la, inc, gravity, k0, S, 0);
-    else gather_particles<W>(p, la, inc, gravity, k0, S, 0);
-  }
+  constexpr int G = W > 4 ? 4 : W;
+  static_assert(W % G == 0, "whole groups");
+  for (int h = 0; h < W; h += G)
+    if (la.pairs_only) gather_particles<G, true>(p, la, inc, gravity, k0 + h, S, h);
+    else gather_particles<G>(p, la, inc, gravity, k0 + h, S, h);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     if (gv.off(k + 1) > gv.off(k)) {
@@ -1053,6 +1051,31 @@ constexpr Index kPairScan = 256;
 /// measured on).
 constexpr Index kPrefetchPairs = 64;
 constexpr Index kPrefetchFrom = 50000;
+/// Prefetches the W candidate pairs m.. (where they exist): their second particles'
+/// position, axis and velocities, and their own history and loads (every 64-byte line of
+/// W Vec3s). Host code only; a hint, no change to any value.
+template <int W>
+CULM_INLINE void prefetch_pairs(const ParticleView& p, const PairView& c, Index m) {
+#if defined(__GNUC__) && !defined(__CUDA_ARCH__) && !defined(__HIP_DEVICE_COMPILE__)
+  if (m + W > c.n) return;
+  for (int l = 0; l < W; ++l) {
+    const Index j = c.j(m + l);
+    __builtin_prefetch(&p.x(j));
+    __builtin_prefetch(&p.axis(j));
+    __builtin_prefetch(&p.v(j));
+    __builtin_prefetch(&p.w(j));
+  }
+  for (Index bytes = 0; bytes < W * Index(sizeof(Vec3)); bytes += 64) {
+    const Index o = bytes / Index(sizeof(Vec3));
+    __builtin_prefetch(&c.shear(m + o), 1);
+    __builtin_prefetch(&c.F(m + o), 1);
+    __builtin_prefetch(&c.Ti(m + o), 1);
+    __builtin_prefetch(&c.Tj(m + o), 1);
+  }
+#else
+  (void)p; (void)c; (void)m;
+#endif
+}
 /// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
 /// spheres, kPairScan at a time: a touching pre-pass, a pair at a time, keeps the pairs
 /// whose spheres overlap and clears the others (as pair_lanes does a pair that is apart:
@@ -1070,38 +1093,16 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
   if constexpr (Capsules) {
-#if defined(__GNUC__) && !defined(__CUDA_ARCH__) && !defined(__HIP_DEVICE_COMPILE__)   // host code
     // in a world too large for the caches, the second particles' rows and the pairs' own
     // history and loads kPrefetchPairs ahead: a packing's partners at several strides and
     // the pair arrays are more streams than the hardware follows (capsules-2e5 0.93 of the
     // time with the rows, 0.94 of that again with the pair arrays; in capsules-2e4 and the
     // bending sample, whose data the caches hold, the prefetches cost 1-2 %)
-    if (p.n >= kPrefetchFrom) {
-      for (Index batch = b0; batch < b1; ++batch) {
-        const Index ahead = batch * W + kPrefetchPairs;
-        if (ahead + W <= c.n) {
-          for (int l = 0; l < W; ++l) {
-            const Index j = c.j(ahead + l);
-            __builtin_prefetch(&p.x(j));
-            __builtin_prefetch(&p.axis(j));
-            __builtin_prefetch(&p.v(j));
-            __builtin_prefetch(&p.w(j));
-          }
-          // and the batch's own history and loads (W Vec3s: every 64-byte line of them)
-          for (Index bytes = 0; bytes < W * Index(sizeof(Vec3)); bytes += 64) {
-            const Index o = bytes / Index(sizeof(Vec3));
-            __builtin_prefetch(&c.shear(ahead + o), 1);
-            __builtin_prefetch(&c.F(ahead + o), 1);
-            __builtin_prefetch(&c.Ti(ahead + o), 1);
-            __builtin_prefetch(&c.Tj(ahead + o), 1);
-          }
-        }
-        pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
-      }
-      return;
+    const bool prefetch = p.n >= kPrefetchFrom;
+    for (Index batch = b0; batch < b1; ++batch) {
+      if (prefetch) prefetch_pairs<W>(p, c, batch * W + kPrefetchPairs);
+      pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
     }
-#endif
-    for (Index batch = b0; batch < b1; ++batch) pair_batch<Law, W, Capsules>(p, c, tab, dt, batch);
     return;
   }
   const Index e1 = math::min(b1 * W, c.n);
