@@ -442,9 +442,9 @@ kernels::SweepPlan Simulation::sweep_plan() {
 }
 
 void Simulation::build_geometry_candidates() {
-  // Each particle's geometries whose bounding-sphere test passes within the skin. Valid
-  // while particles move less than skin/2 (the pair rule) and geometries less than skin/2:
-  // then no gap shrinks by more than the skin.
+  // Each particle's geometries within the skin of its axis segment (geometry_candidate).
+  // Valid while particles' axis ends move less than skin/2 (the pair rule) and geometries
+  // less than skin/2: then no gap shrinks by more than the skin.
   const Index n = particles.size();
   const int G = static_cast<int>(geometries.size());
   geo_ref_.resize(static_cast<std::size_t>(G));
@@ -460,11 +460,12 @@ void Simulation::build_geometry_candidates() {
   std::vector<Vec3> shear;
   for (Index i = 0; i < n; ++i) {
     const Vec3 x = particles.x[i];
-    const double reach = particles.radius[i] + particles.hl[i] + skin_;
+    const double hl = particles.hl[i];
+    const Vec3 axis = hl > 0 ? kernels::particle_axis(particles.q[i]) : Vec3{0, 0, 1};
     Index a = have_old ? geo_off_[i] : 0;
     const Index ae = have_old ? geo_off_[i + 1] : 0;
     for (int g = 0; g < G; ++g) {
-      if (!kernels::geometry_within(gd[g], x, reach)) continue;
+      if (!kernels::geometry_candidate(gd[g], x, axis, hl, particles.radius[i], skin_)) continue;
       // carry the history over by (particle, geometry), both rows sorted by geometry
       while (a < ae && geo_idx_[a] < g) ++a;
       const bool kept = a < ae && geo_idx_[a] == g;

@@ -51,6 +51,24 @@ CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
   return !(norm2(d - along * G.dir) > lim * lim);
 }
 
+/// The candidate build's test: can a body (axis segment x -+ hl axis, radius r) come within
+/// `extra` of geometry G? For a capsule its axis segment, not only its bounding sphere: the
+/// bending sample's capsules lie along the rollers' sides, and 9 in 10 of the sphere test's
+/// candidates were apart by more than the skin. Every point of an axis moves at most as far
+/// as one of its ends (a convex combination of their displacements), so these candidates
+/// hold under the rule of the pairs (the ends within a half skin, the geometries too).
+CULM_INLINE bool geometry_candidate(const GeomDesc& G, Vec3 x, Vec3 axis, double hl, double r, double extra) {
+  using namespace math;
+  if (!geometry_within(G, x, r + hl + extra)) return false;
+  if (hl == 0) return true;
+  const Segment s = capsule_segment(x, axis, hl);
+  if (G.kind == 0) return !(min(dot(s.P - G.point, G.dir), dot(s.P + s.d - G.point, G.dir)) > r + extra);
+  const Vec3 Q = G.point - G.half_length * G.dir, dq = (2.0 * G.half_length) * G.dir;
+  const SegmentParams sp = closest_segment_params(s.P, s.d, Q, dq);
+  const double lim = r + G.radius + extra;
+  return !(norm2((Q + sp.t * dq) - (s.P + sp.s * s.d)) > lim * lim);
+}
+
 /// The state of W consecutive particles k0.. in lanes (W = 1: one particle, R = double):
 /// what steps 1 and 7 read and write. Each lane computes what its particle alone would,
 /// bit for bit (the branches of the one-particle code are selections here, each side

@@ -113,7 +113,7 @@ struct GeomDesc {
 };
 
 /// Geometry candidates, CSR by particle: the geometries each particle may touch until the
-/// next neighbour build (bounding sphere within the skin), two history slots each (a plane
+/// next neighbour build (axis segment within the skin: geometry_candidate), two history slots each (a plane
 /// has two contact points, a roller one).
 struct GeomView {
   int n = 0;           ///< geometries

@@ -270,6 +270,70 @@ TEST_CASE("geometry candidates: a plane and a roller moving onto resting particl
   }
 }
 
+TEST_CASE("geometry candidates (kernels::geometry_candidate): a capsule is listed exactly when its axis segment "
+          "comes within r + skin of the roller's axis segment + R, or of the plane (brute-force distance over 2001 "
+          "points of its axis)",
+          "[neighbors][geometry]") {
+  // The build lists a particle's geometries by its axis segment, not its bounding sphere
+  // (the bending sample's capsules lie along the rollers' sides). Listed too rarely, a
+  // contact is missed; too often, it only costs. Brute force: the distance of 2001 points of
+  // the capsule's axis to the roller's axis segment (exact for a point) or to the plane; it
+  // overestimates the segment's by at most half a sample spacing, the tolerance.
+  const double r = 0.8e-3, hl = 4e-3, skin = 0.16e-3;
+  kernels::GeomDesc roller;
+  roller.kind = 1;
+  roller.point = Vec3{0, 0, 0};
+  roller.dir = Vec3{0, 1, 0};
+  roller.radius = 5e-3;
+  roller.half_length = 20e-3;
+  kernels::GeomDesc plane;
+  plane.kind = 0;
+  plane.point = Vec3{0, 0, -5e-3};
+  plane.dir = Vec3{0, 0, 1};
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int listed[2] = {0, 0}, sphere_only = 0, checked = 0;
+  for (int trial = 0; trial < 20000; ++trial) {
+    const kernels::GeomDesc& G = trial % 2 ? plane : roller;
+    // centres up to 16 mm from the roller's axis and along it past its ends
+    const Vec3 x{16e-3 * u(rng), 25e-3 * u(rng), 16e-3 * u(rng)};
+    const Vec3 a{u(rng), u(rng), u(rng)};
+    const Vec3 axis = (1.0 / norm(a)) * a;
+    const kernels::Segment s = kernels::capsule_segment(x, axis, hl);
+    double dmin = 1e300;
+    for (int q = 0; q <= 2000; ++q) {
+      const Vec3 P = s.P + (q / 2000.0) * s.d;
+      double d;
+      if (G.kind == 1) {
+        const double along = clamp(dot(P - G.point, G.dir), -G.half_length, G.half_length);
+        d = norm(P - (G.point + along * G.dir)) - G.radius;
+      } else {
+        d = dot(P - G.point, G.dir);
+      }
+      dmin = std::min(dmin, d);
+    }
+    const double tol = 0.5 * norm(s.d) / 2000, lim = r + skin;
+    const bool cand = kernels::geometry_candidate(G, x, axis, hl, r, skin);
+    INFO("trial " << trial << ": axis gap " << dmin << " m, r + skin " << lim << " m");
+    if (dmin < lim - tol) CHECK(cand);
+    if (dmin > lim + tol) CHECK(!cand);
+    // a sphere of radius r (hl = 0) at x: the bounding test, exact for a point
+    const double dsphere = G.kind == 1 ? norm(x - (G.point + clamp(dot(x - G.point, G.dir), -G.half_length,
+                                                                     G.half_length) * G.dir)) - G.radius
+                                       : dot(x - G.point, G.dir);
+    if (std::fabs(dsphere - lim) > 1e-12) CHECK(kernels::geometry_candidate(G, x, axis, 0.0, r, skin) == (dsphere < lim));
+    listed[G.kind] += cand ? 1 : 0;
+    sphere_only += (!cand && kernels::geometry_within(G, x, r + hl + skin)) ? 1 : 0;
+    ++checked;
+  }
+  std::printf("geometry candidates: %d capsules, %d listed by a roller and %d by the plane, %d more by the bounding "
+              "sphere alone\n", checked, listed[1], listed[0], sphere_only);
+  // the cases occur: both listed and not, and capsules the bounding sphere would have listed
+  CHECK(listed[1] > 500);
+  CHECK(listed[0] > 500);
+  CHECK(sphere_only > 500);
+}
+
 // The gather's order (kernels::gather_particles, IncidenceView): each particle sums its
 // pairs as first, then as second (both in pair order), then its bonds (in bond order),
 // taking F and Ti where it is first, -F and Tj where it is second. build_load_list's
