@@ -976,8 +976,28 @@ struct FinishArgs {
   Span<Index> bad;
 };
 
+/// finish_block's batches of W particles from k on while they fit before iend, then the rest
+/// in batches of W / 2, W / 4, .., 1 (each lane computes what its particle alone would, in
+/// any width): a short last block's remainder in one batch of 4 instead of 4 one by one,
+/// whose rotations are chains as long as a batch's (the bending sample's 132 capsules end
+/// with 4).
+template <class Law, int W>
+CULM_INLINE void finish_batches(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc,
+                                const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme,
+                                double vmax2, Finish mode, Span<Vec3> tip_ref, Index& k, Index iend, Index blk,
+                                Index& worst, double& m) {
+  // the largest displacement lane by lane, taken across the lanes once
+  math::Real<W> mw(0.0);
+  for (; k + W <= iend; k += W)
+    finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, mw);
+  for (int l = 0; l < W; ++l) m = math::lane(mw, l) > m ? math::lane(mw, l) : m;
+  if constexpr (W > 1)
+    if (k < iend) finish_batches<Law, W / 2>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk,
+                                             worst, m);
+}
+
 /// One block of kSensorBlock particles of finish_step, W at a time (a short last block's
-/// remainder one by one).
+/// remainder in narrower batches: finish_batches).
 template <class Law, int W>
 CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
   const ParticleView& p = a.p;
@@ -994,13 +1014,7 @@ CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
   Index worst = 0;
   Index k = blk * kSensorBlock;
   const LoadArrays la = load_arrays(a.c, a.b);
-  // the largest displacement lane by lane, taken across the lanes once a block
-  math::Real<W> mw(0.0);
-  for (; k + W <= iend; k += W)
-    finish_batch<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, mw);
-  for (int l = 0; l < W; ++l) m = math::lane(mw, l) > m ? math::lane(mw, l) : m;
-  for (; k < iend; ++k)
-    finish_batch<Law, 1>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, m);
+  finish_batches<Law, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk, worst, m);
   if (worst > 0) {
     a.bad(blk) = worst;
     m = std::numeric_limits<double>::infinity();
