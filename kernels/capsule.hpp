@@ -28,12 +28,15 @@ CULM_INLINE SegmentParamsT<R> closest_segment_params(math::Vec3T<R> P1, math::Ve
   const R tiny = 1e-300, zero = 0.0, one = 1.0;
   // a segment, not a point (a NaN length counts as a segment)
   const auto sa = !(a <= tiny), se = !(e <= tiny);
+  // the two reciprocals at once, off the chain of s and t that uses them (a lane's division
+  // by a point's zero length gives an infinity that no selection keeps)
+  const R ia = one / a, ie = one / e;
   R s = zero, t = zero;
   const auto point1 = se & !sa;   // a point and a segment
-  if (any(point1)) t = select(point1, clamp(f / e, zero, one), t);
+  if (any(point1)) t = select(point1, clamp(f * ie, zero, one), t);
   const R c = dot(d1, r);
   const auto point2 = sa & !se;
-  if (any(point2)) s = select(point2, clamp(-c / a, zero, one), s);
+  if (any(point2)) s = select(point2, clamp(-c * ia, zero, one), s);
   const auto both = sa & se;
   if (!any(both)) return {s, t};
   const R b = dot(d1, d2);
@@ -42,20 +45,20 @@ CULM_INLINE SegmentParamsT<R> closest_segment_params(math::Vec3T<R> P1, math::Ve
   R sb = zero, tb = zero;
   if (any(both & skew)) {
     sb = clamp((b * f - c * e) / den, zero, one);
-    tb = (b * sb + f) / e;
-    // t outside [0, 1]: t at the end, s again (a division each, only where a lane needs it)
+    tb = (b * sb + f) * ie;
+    // t outside [0, 1]: t at the end, s again
     const auto below = tb < zero, above = tb > one;
-    if (any(below)) sb = select(below, clamp(-c / a, zero, one), sb);
-    if (any(above)) sb = select(above, clamp((b - c) / a, zero, one), sb);
+    if (any(below)) sb = select(below, clamp(-c * ia, zero, one), sb);
+    if (any(above)) sb = select(above, clamp((b - c) * ia, zero, one), sb);
     tb = select(below, zero, select(above, one, tb));
   }
   if (any(both & !skew)) {
     // Parallel axes: the midpoint of the overlap of the projections, or the nearest ends.
-    const R s0 = -c / a, s1 = (b - c) / a;
+    const R s0 = -c * ia, s1 = (b - c) * ia;
     const R lo = max(zero, min(s0, s1)), hi = min(one, max(s0, s1));
     R sp = select(lo <= hi, 0.5 * (lo + hi), select(hi < zero, zero, one));
-    const R tp = clamp((b * sp + f) / e, zero, one);
-    sp = clamp((b * tp - c) / a, zero, one);
+    const R tp = clamp((b * sp + f) * ie, zero, one);
+    sp = clamp((b * tp - c) * ia, zero, one);
     sb = select(skew, sb, sp);
     tb = select(skew, tb, tp);
   }
