@@ -13,6 +13,10 @@
 #include <type_traits>
 #include <utility>
 
+#if defined(__AVX__) || defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include "backends/backend.hpp"
 
 namespace culm::math {
@@ -266,5 +270,21 @@ template <int W> CULM_INLINE bool lane(PackMask<W> c, int l) { return c[l]; }
 /// Lane l of a value.
 CULM_INLINE double lane(double v, int) { return v; }
 template <int W> CULM_INLINE double lane(Pack<W> v, int l) { return v[l]; }
+/// The lanes of a condition as bits (lane l: bit l): one extraction of the lanes' sign bits
+/// where the file is compiled for AVX-512 DQ (8 lanes) or AVX (4), else lane by lane.
+CULM_INLINE int bits(bool c) { return c ? 1 : 0; }
+#if CULM_HAVE_PACK
+template <int W> CULM_INLINE int bits(PackMask<W> c) {
+#if defined(__AVX512DQ__)
+  if constexpr (W == 8) return static_cast<int>(_mm512_movepi64_mask(reinterpret_cast<__m512i>(c.m)));
+#endif
+#if defined(__AVX__)
+  if constexpr (W == 4) return _mm256_movemask_pd(reinterpret_cast<__m256d>(c.m));
+#endif
+  int b = 0;
+  for (int l = 0; l < W; ++l) b |= c[l] ? 1 << l : 0;
+  return b;
+}
+#endif
 
 }  // namespace culm::math

@@ -482,8 +482,7 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
     const R dist = sqrt(d2);
     const R overlap = rs - dist;
     const auto t = near & (overlap > R(0));
-    for (int l = 0; l < W; ++l) if (lane(t, l)) touch |= 1 << l;
-    touch &= live;
+    touch = bits(t) & live;
     if (touch) {
       V nrm = D / dist;
       // axes that meet (or concentric spheres): contact_of_closest's normal, lane by lane
@@ -953,8 +952,9 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
     m = select(d2 > m, d2, m);   // each lane's largest so far (a NaN is passed over, as by the block's)
   }
   const auto ok = check_lanes<W>(s, v2, vmax2);
-  for (int l = 0; l < W; ++l)
-    if (!lane(ok, l)) worst = k0 + l + 1;
+  if (const int bad = bits(!ok))
+    for (int l = 0; l < W; ++l)
+      if (bad >> l & 1) worst = k0 + l + 1;
   store_body<W>(p, k0, s, mode == Finish::KickStart);
 }
 
