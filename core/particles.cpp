@@ -85,7 +85,8 @@ void BondStore::grow(Index cap) {
   keep(anchor_i, cap); keep(anchor_j, cap); keep(status, cap);
   // blocks, zero-filled (the padding slots past the last bond included)
   const Index blocks = kernels::bond_blocks(cap);
-  keep(state, blocks); keep(F, blocks); keep(Ti, blocks); keep(Tj, blocks);
+  keep(state, blocks);
+  for (auto* a : {&F, &Ti, &Tj}) keep(*a, blocks * kernels::kBondBlock);
   cap_ = cap;
 }
 
@@ -141,7 +142,9 @@ kernels::BondView BondStore::view() {
   b.param = cut(param.span()); b.sets = param_sets.span(); b.status = cut(status.span());
   auto blocks = [this](auto s) { s.n = kernels::bond_blocks(n_); return s; };
   b.state = blocks(state.span());
-  b.F = blocks(F.span()); b.Ti = blocks(Ti.span()); b.Tj = blocks(Tj.span());
+  // whole blocks of loads: a batch stores all its lanes, the padding's zeros included
+  auto slots = [this](auto s) { s.n = kernels::bond_blocks(n_) * kernels::kBondBlock; return s; };
+  b.F = slots(F.span()); b.Ti = slots(Ti.span()); b.Tj = slots(Tj.span());
   b.sqrt_mstar = sqrt_mstar.span(); b.sqrt_istar = sqrt_istar.span();
   b.anchored = anchored_;
   b.several_sets = sets_.size() > 1;

@@ -76,11 +76,13 @@ class BondStore {
   /// param_sets: the bonds of one type pair and radius share one set.
   Array<int> param;
   Array<kernels::BondParams> param_sets;   ///< execution-space copy of the sets (to_device)
-  /// State and loads in blocks of kernels::kBondBlock bonds (kernels::BondView): read and
-  /// written through the accessors below.
+  /// State in blocks of kernels::kBondBlock bonds (kernels::BondView): read and written
+  /// through the accessors below.
   Array<kernels::BondStateBlock> state;
   Array<unsigned char> status;
-  Array<kernels::Vec3Block> F, Ti, Tj;   ///< loads of the last step: force on i (j gets -F), torques on i and j
+  /// Loads of the last step, one vector a bond (padded to whole blocks): force on i (j gets
+  /// -F), torques on i and j.
+  Array<Vec3> F, Ti, Tj;
   /// sqrt(m*) and sqrt(I*) of each bond's pair for the optional bond dashpot (constant:
   /// masses do not change), derived by derive_damping at the first step with the dashpot
   /// on; empty until then.
@@ -90,13 +92,10 @@ class BondStore {
   /// Bond k's state and loads (host copies).
   kernels::BondState state_of(Index k) const { return state[k / kernels::kBondBlock].get(k % kernels::kBondBlock); }
   void set_state(Index k, const kernels::BondState& s) { state[k / kernels::kBondBlock].set(k % kernels::kBondBlock, s); }
-  Vec3 force_of(Index k) const { return F[k / kernels::kBondBlock].get(k % kernels::kBondBlock); }
-  Vec3 torque_i_of(Index k) const { return Ti[k / kernels::kBondBlock].get(k % kernels::kBondBlock); }
-  Vec3 torque_j_of(Index k) const { return Tj[k / kernels::kBondBlock].get(k % kernels::kBondBlock); }
-  void set_loads(Index k, Vec3 f, Vec3 ti, Vec3 tj) {
-    const Index b = k / kernels::kBondBlock, s = k % kernels::kBondBlock;
-    F[b].set(s, f); Ti[b].set(s, ti); Tj[b].set(s, tj);
-  }
+  Vec3 force_of(Index k) const { return F[k]; }
+  Vec3 torque_i_of(Index k) const { return Ti[k]; }
+  Vec3 torque_j_of(Index k) const { return Tj[k]; }
+  void set_loads(Index k, Vec3 f, Vec3 ti, Vec3 tj) { F[k] = f; Ti[k] = ti; Tj[k] = tj; }
   BondIndex add(int pi, int pj, int bond_type, double ai, double aj, const kernels::BondParams& p);
   /// Parameters of bond k (host).
   const kernels::BondParams& params_of(Index k) const { return sets_[static_cast<std::size_t>(param[k])]; }

@@ -603,11 +603,10 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
                      std::vector<kernels::LoadEntry>& load) {
   using kernels::load_entry;
   constexpr Index kBytes = static_cast<Index>(sizeof(Vec3));
-  static_assert(sizeof(Vec3) % 8 == 0 && sizeof(kernels::Vec3Block) % 8 == 0,
-                "byte offsets are multiples of 8: half of one leaves two bits for the kind");
+  static_assert(sizeof(Vec3) % 8 == 0, "byte offsets are multiples of 8: half of one leaves two bits for the kind");
   const Index np = static_cast<Index>(pair_j.size());
   // the largest offset of either kind must fit an entry (kernels::LoadEntry)
-  const Index reach = std::max(kBytes * np, kernels::bond_vec3_offset(nbonds));
+  const Index reach = kBytes * std::max(np, nbonds);
   if (reach / kernels::kLoadEntryScale > static_cast<Index>(std::numeric_limits<kernels::LoadEntry>::max() & ~3u))
     throw std::length_error("culm: " + std::to_string(np) + " candidate pairs and " + std::to_string(nbonds) +
                             " bonds are more than a load list's 32-bit entries reach (8 GiB of loads)");
@@ -623,8 +622,8 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
     for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = load_entry(kBytes * e, kernels::kPairFirst);
   for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = load_entry(kBytes * e, kernels::kPairSecond);
   for (Index m = 0; m < nbonds; ++m) {
-    load[fill[bond_i[m]]++] = load_entry(kernels::bond_vec3_offset(m), kernels::kBondFirst);
-    load[fill[bond_j[m]]++] = load_entry(kernels::bond_vec3_offset(m), kernels::kBondSecond);
+    load[fill[bond_i[m]]++] = load_entry(kBytes * m, kernels::kBondFirst);
+    load[fill[bond_j[m]]++] = load_entry(kBytes * m, kernels::kBondSecond);
   }
 }
 

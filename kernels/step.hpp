@@ -708,9 +708,9 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
   put3(sb.ft, select(ok, s.ft, before.ft));
   put3(sb.mt, select(ok, s.mt, before.mt));
-  put3(b.F(blk), select(ok, out.force_i, V{}));
-  put3(b.Ti(blk), select(ok, out.torque_i, V{}));
-  put3(b.Tj(blk), select(ok, out.torque_j, V{}));
+  store_lanes<W>(b.F, k0, select(ok, out.force_i, V{}));
+  store_lanes<W>(b.Ti, k0, select(ok, out.torque_i, V{}));
+  store_lanes<W>(b.Tj, k0, select(ok, out.torque_j, V{}));
   if (any(failed)) {
     for (int l = 0; l < W; ++l) {
       if (!(live >> l & 1) || !lane(failed, l)) continue;
@@ -752,21 +752,18 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
   return broke > 0;
 }
 
-/// The arrays a load entry of each kind reads (LoadKind: force and torque) and the sign of
-/// its force.
+/// The arrays a load entry of each kind reads (LoadKind: force and torque, a Vec3 an element
+/// for pairs and bonds alike) and the sign of its force.
 struct LoadArrays {
   const char* F[4];
   const char* T[4];
-  Index stride[4];   ///< bytes from a component to the next: a pair's Vec3, a bond's Vec3Block
   double sign[2];
-  bool pairs_only;   ///< no bonds: every entry a pair's, one stride, one force array
+  bool pairs_only;   ///< no bonds: every entry a pair's, one force array
 };
 CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
   const auto bytes = [](const auto* p) { return reinterpret_cast<const char*>(p); };
-  constexpr Index kPair = sizeof(double), kBond = kBondBlock * sizeof(double);
   return {{bytes(c.F.ptr), bytes(c.F.ptr), bytes(b.F.ptr), bytes(b.F.ptr)},
           {bytes(c.Ti.ptr), bytes(c.Tj.ptr), bytes(b.Ti.ptr), bytes(b.Tj.ptr)},
-          {kPair, kPair, kBond, kBond},
           {1.0, -1.0},
           b.n == 0};
 }
@@ -788,8 +785,7 @@ struct LoadSums {
 /// sums are locals, in registers: kept in the output arrays, each entry's addition waited on the
 /// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass;
 /// at 4 lanes no change beyond the noise). The sums go to lanes h..h + W - 1 of S.
-/// PairsOnly (LoadArrays::pairs_only): every entry a pair's, so its stride and force array
-/// are known, and its addresses take two fewer loads and four fewer additions.
+/// PairsOnly (LoadArrays::pairs_only): every entry a pair's, so its force array is known.
 template <int W, bool PairsOnly = false, int WS>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, LoadSums<WS>& S, int h) {
@@ -807,7 +803,45 @@ CULM_UNROLL_LANES
     n[l] = inc.off(k + 1) - e0[l];
     most = n[l] > most ? n[l] : most;
   }
-  const auto at = [](const char* q) { return *reinterpret_cast<const double*>(q); };
+  // an entry's Vec3: its x, y and z
+  const auto at = [](const char* q) { return reinterpret_cast<const double*>(q); };
+#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+  // Compiled for AVX-512: each sum a vector (x, y, z, 0) and each entry's force and torque
+  // one masked load of 3 doubles (the fourth not read), one product and two additions
+  // instead of six loads, three products and six additions; each component's additions the
+  // same, in the same order (bitwise).
+  {
+    __mmask8 three = 0x7;
+    asm("" : "+k"(three));   // a mask the compiler does not take apart into lanes (gather_8)
+    __m256d Fv[W], Tv[W];
+CULM_UNROLL_LANES
+    for (int l = 0; l < W; ++l) {
+      Fv[l] = _mm256_set_pd(0.0, fz[l], fy[l], fx[l]);
+      Tv[l] = _mm256_setzero_pd();
+    }
+    for (Index q = 0; q < most; ++q)
+CULM_UNROLL_LANES
+      for (int l = 0; l < W; ++l) {
+        if (q >= n[l]) continue;
+        const LoadEntry entry = inc.load(e0[l] + q);
+        const int kind = static_cast<int>(entry & 3u);
+        const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
+        const __m256d f = _mm256_maskz_loadu_pd(three, at((PairsOnly ? la.F[0] : la.F[kind]) + off));
+        const __m256d t = _mm256_maskz_loadu_pd(three, at(la.T[kind] + off));
+        Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(la.sign[kind & 1]), f));
+        Tv[l] = _mm256_add_pd(Tv[l], t);
+      }
+CULM_UNROLL_LANES
+    for (int l = 0; l < W; ++l) {
+      alignas(32) double a[4], b[4];
+      _mm256_store_pd(a, Fv[l]);
+      _mm256_store_pd(b, Tv[l]);
+      S.fx[h + l] = a[0]; S.fy[h + l] = a[1]; S.fz[h + l] = a[2];
+      S.tx[h + l] = b[0]; S.ty[h + l] = b[1]; S.tz[h + l] = b[2];
+    }
+    return;
+  }
+#endif
   for (Index q = 0; q < most; ++q)
 CULM_UNROLL_LANES
     for (int l = 0; l < W; ++l) {
@@ -815,12 +849,11 @@ CULM_UNROLL_LANES
       const LoadEntry entry = inc.load(e0[l] + q);
       const int kind = static_cast<int>(entry & 3u);
       const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
-      const Index stride = PairsOnly ? Index(sizeof(double)) : la.stride[kind];
-      const char* f = (PairsOnly ? la.F[0] : la.F[kind]) + off;
-      const char* t = la.T[kind] + off;
+      const double* f = at((PairsOnly ? la.F[0] : la.F[kind]) + off);
+      const double* t = at(la.T[kind] + off);
       const double sg = la.sign[kind & 1];
-      fx[l] += sg * at(f); fy[l] += sg * at(f + stride); fz[l] += sg * at(f + 2 * stride);
-      tx[l] += at(t); ty[l] += at(t + stride); tz[l] += at(t + 2 * stride);
+      fx[l] += sg * f[0]; fy[l] += sg * f[1]; fz[l] += sg * f[2];
+      tx[l] += t[0]; ty[l] += t[1]; tz[l] += t[2];
     }
 CULM_UNROLL_LANES
   for (int l = 0; l < W; ++l) {
@@ -914,9 +947,14 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   using namespace math;
   // the sums component by component (registers once the lane loops are unrolled), put in
   // lanes without a pass through vectors in memory
-  // (more than 4 lanes gather as groups of 4)
+  // (more than 4 lanes gather as groups of 4; compiled for AVX-512, whose gather keeps a
+  // particle's two sums in two vectors, all 8 at once: the bending sample 0.99 of the time)
   LoadSums<W> S;
+#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+  constexpr int G = W;
+#else
   constexpr int G = W > 4 ? 4 : W;
+#endif
   static_assert(W % G == 0, "whole groups");
   for (int h = 0; h < W; h += G)
     if (la.pairs_only) gather_particles<G, true>(p, la, inc, gravity, k0 + h, S, h);

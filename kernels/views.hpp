@@ -45,7 +45,7 @@ enum LoadKind : int { kPairFirst = 0, kPairSecond = 1, kBondFirst = 2, kBondSeco
 /// the gather runs one loop per particle instead of one per kind (with a few loads of each
 /// kind the loops' exits, mispredicted, were what the gather cost). An entry is half the
 /// byte offset of element m's x component (a multiple of 8: 24 m in an array of Vec3 for a
-/// pair, bond_vec3_offset(m) in an array of Vec3Block for a bond) and, in its low two bits,
+/// pair or a bond) and, in its low two bits,
 /// its LoadKind: 32 bits reach 8 GiB of loads (built by culm::build_load_list).
 using LoadEntry = std::uint32_t;
 constexpr Index kLoadEntryScale = 2;   ///< byte offset = (entry & ~3) * kLoadEntryScale
@@ -77,11 +77,6 @@ struct BondStateBlock {
   CULM_INLINE BondState get(Index s) const { return {fn[s], mn[s], ft.get(s), mt.get(s)}; }
   CULM_INLINE void set(Index s, const BondState& b) { fn[s] = b.fn; mn[s] = b.mn; ft.set(s, b.ft); mt.set(s, b.mt); }
 };
-/// Byte offset of bond k's x component in an array of Vec3Block (its y and z follow at
-/// kBondBlock and 2 kBondBlock doubles: the gather's stride for bonds).
-CULM_INLINE Index bond_vec3_offset(Index k) {
-  return (k / kBondBlock) * static_cast<Index>(sizeof(Vec3Block)) + (k % kBondBlock) * static_cast<Index>(sizeof(double));
-}
 
 struct BondView {
   Index n = 0;
@@ -91,7 +86,7 @@ struct BondView {
   Span<BondParams> sets;      ///< the distinct parameter sets
   Span<BondStateBlock> state;   ///< bond_blocks(n) blocks
   Span<unsigned char> status;
-  Span<Vec3Block> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (blocks)
+  Span<Vec3> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (whole blocks)
   Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
   /// Whether some bond's anchor lies off its element's centre; without, every anchor is 0
   /// and the kernel reads none of them.

@@ -222,12 +222,26 @@ TEST_CASE("max_speed stops a fused step (step(false)) at the same step as a plai
 // stretches (1, 2, 5, 13 of the 2520 elements' 40 blocks), on 1 and 2 threads, and on every
 // dispatch path (lanes 1 to 8, the AVX-512 object's bonds and capsule pairs).
 TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gives the bitwise state of the three "
-          "passes, with contacts, walls, bonds (some breaking) and rebuilds, on every dispatch path",
+          "passes, with contacts, walls, bonds (some breaking) and rebuilds, on every dispatch path, and every path "
+          "the state of the first",
           "[determinism]") {
   for (bool bonded : {false, true}) {
     const int steps = bonded ? 300 : 120;
+    // the first path's state: every path computes each lane as the scalar code does, so
+    // every path's state is this one bit for bit (the gathers and kernels of each width)
+    bool first = true;
+    State path0;
     const std::string paths = T::on_each_dispatch([&] {
       const State ref = settle(1, steps, 1, bonded, false);
+      if (first) path0 = ref;
+      first = false;
+      {
+        INFO("the three passes on the path of " << math::dispatch_lanes() << " lanes against the first path's");
+        CHECK(ref.broken == path0.broken);
+        CHECK(same(ref.bond_fn, path0.bond_fn));
+        CHECK(same(ref.walls, path0.walls));
+        check_same_particles(ref, path0);
+      }
       CHECK(ref.sweep_s == 0);
       CHECK(ref.passes_s > 0);
       CHECK(ref.rebuilds >= 2);
@@ -251,7 +265,7 @@ TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gi
       }
     });
     std::printf("[sweep] %s bed, %d steps: the sweep (1, 2, 5, 13 stretches on 1 or 2 threads) and the three passes "
-                "bitwise equal on paths %s\n", bonded ? "bonded" : "unbonded", steps, paths.c_str());
+                "bitwise equal on paths %s, and each path's state the first path's\n", bonded ? "bonded" : "unbonded", steps, paths.c_str());
   }
 }
 

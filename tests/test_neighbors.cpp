@@ -361,18 +361,16 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   std::vector<Index> off;
   std::vector<kernels::LoadEntry> load;
   build_load_list(n, pair_off, pair_j, 2, bond_i.data(), bond_j.data(), off, load);
-  // a pair's entry: its Vec3's byte offset; a bond's: its x's in the blocks (bond 1 is
-  // slot 1 of block 0, one double after bond 0; bond 9 is slot 1 of block 1)
-  const Index B = static_cast<Index>(sizeof(Vec3)), B1 = static_cast<Index>(sizeof(double));
-  CHECK(kernels::bond_vec3_offset(9) == static_cast<Index>(sizeof(kernels::Vec3Block)) + B1);
+  // an entry: its pair's or bond's Vec3's byte offset in the loads
+  const Index B = static_cast<Index>(sizeof(Vec3));
   using K = kernels::LoadKind;
   CHECK(off == std::vector<Index>{0, 3, 6, 9, 12});
   // an entry: half the byte offset, the kind in the low two bits
   const auto entry = [](Index bytes, K kind) { return static_cast<kernels::LoadEntry>(bytes / 2 + kind); };
-  CHECK(load == std::vector<kernels::LoadEntry>{entry(0 * B, K::kPairFirst), entry(1 * B, K::kPairFirst), entry(0 * B1, K::kBondSecond),
-                                                entry(2 * B, K::kPairFirst), entry(0 * B, K::kPairSecond), entry(0 * B1, K::kBondFirst),
-                                                entry(3 * B, K::kPairFirst), entry(1 * B, K::kPairSecond), entry(1 * B1, K::kBondFirst),
-                                                entry(2 * B, K::kPairSecond), entry(3 * B, K::kPairSecond), entry(1 * B1, K::kBondSecond)});
+  CHECK(load == std::vector<kernels::LoadEntry>{entry(0 * B, K::kPairFirst), entry(1 * B, K::kPairFirst), entry(0 * B, K::kBondSecond),
+                                                entry(2 * B, K::kPairFirst), entry(0 * B, K::kPairSecond), entry(0 * B, K::kBondFirst),
+                                                entry(3 * B, K::kPairFirst), entry(1 * B, K::kPairSecond), entry(1 * B, K::kBondFirst),
+                                                entry(2 * B, K::kPairSecond), entry(3 * B, K::kPairSecond), entry(1 * B, K::kBondSecond)});
 
   // loads with distinct values, summed by the gather and in the order written out
   std::mt19937 rng(7);
@@ -381,8 +379,6 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   std::vector<Vec3> pF(4), pTi(4), pTj(4), bF(2), bTi(2), bTj(2);
   for (Index e = 0; e < 4; ++e) { pF[e] = rv(); pTi[e] = rv(); pTj[e] = rv(); }
   for (Index m = 0; m < 2; ++m) { bF[m] = 1e3 * rv(); bTi[m] = 1e3 * rv(); bTj[m] = 1e3 * rv(); }
-  std::vector<kernels::Vec3Block> bFb(1), bTib(1), bTjb(1);   // the bonds' loads in their block
-  for (Index m = 0; m < 2; ++m) { bFb[0].set(m, bF[m]); bTib[0].set(m, bTi[m]); bTjb[0].set(m, bTj[m]); }
   ParticleStore P;
   for (Index k = 0; k < n; ++k) {
     ParticleSpec s;
@@ -397,7 +393,7 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   c.F = {pF.data(), 4}; c.Ti = {pTi.data(), 4}; c.Tj = {pTj.data(), 4};
   kernels::BondView b;
   b.n = 2;
-  b.F = {bFb.data(), 1}; b.Ti = {bTib.data(), 1}; b.Tj = {bTjb.data(), 1};
+  b.F = {bF.data(), 2}; b.Ti = {bTi.data(), 2}; b.Tj = {bTj.data(), 2};
   kernels::IncidenceView inc;
   inc.off = {off.data(), n + 1};
   inc.load = {load.data(), static_cast<Index>(load.size())};
