@@ -767,6 +767,15 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
           {1.0, -1.0},
           b.n == 0};
 }
+/// A load entry's force and torque (their x, y and z) and the force's sign.
+template <bool PairsOnly>
+CULM_INLINE void entry_rows(const LoadArrays& la, LoadEntry entry, const double*& f, const double*& t, double& sg) {
+  const int kind = static_cast<int>(entry & 3u);
+  const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
+  f = reinterpret_cast<const double*>((PairsOnly ? la.F[0] : la.F[kind]) + off);
+  t = reinterpret_cast<const double*>(la.T[kind] + off);
+  sg = la.sign[kind & 1];
+}
 /// The gathered loads of WS particles, component by component (what finish_batch puts in
 /// lanes).
 template <int WS>
@@ -803,8 +812,6 @@ CULM_UNROLL_LANES
     n[l] = inc.off(k + 1) - e0[l];
     most = n[l] > most ? n[l] : most;
   }
-  // an entry's Vec3: its x, y and z
-  const auto at = [](const char* q) { return reinterpret_cast<const double*>(q); };
 #if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
   // Compiled for AVX-512: each sum a vector (x, y, z, 0) and each entry's force and torque
   // one masked load of 3 doubles (the fourth not read), one product and two additions
@@ -823,13 +830,11 @@ CULM_UNROLL_LANES
 CULM_UNROLL_LANES
       for (int l = 0; l < W; ++l) {
         if (q >= n[l]) continue;
-        const LoadEntry entry = inc.load(e0[l] + q);
-        const int kind = static_cast<int>(entry & 3u);
-        const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
-        const __m256d f = _mm256_maskz_loadu_pd(three, at((PairsOnly ? la.F[0] : la.F[kind]) + off));
-        const __m256d t = _mm256_maskz_loadu_pd(three, at(la.T[kind] + off));
-        Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(la.sign[kind & 1]), f));
-        Tv[l] = _mm256_add_pd(Tv[l], t);
+        const double *f, *t;
+        double sg;
+        entry_rows<PairsOnly>(la, inc.load(e0[l] + q), f, t, sg);
+        Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(sg), _mm256_maskz_loadu_pd(three, f)));
+        Tv[l] = _mm256_add_pd(Tv[l], _mm256_maskz_loadu_pd(three, t));
       }
 CULM_UNROLL_LANES
     for (int l = 0; l < W; ++l) {
@@ -846,12 +851,9 @@ CULM_UNROLL_LANES
 CULM_UNROLL_LANES
     for (int l = 0; l < W; ++l) {
       if (q >= n[l]) continue;
-      const LoadEntry entry = inc.load(e0[l] + q);
-      const int kind = static_cast<int>(entry & 3u);
-      const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
-      const double* f = at((PairsOnly ? la.F[0] : la.F[kind]) + off);
-      const double* t = at(la.T[kind] + off);
-      const double sg = la.sign[kind & 1];
+      const double *f, *t;
+      double sg;
+      entry_rows<PairsOnly>(la, inc.load(e0[l] + q), f, t, sg);
       fx[l] += sg * f[0]; fy[l] += sg * f[1]; fz[l] += sg * f[2];
       tx[l] += t[0]; ty[l] += t[1]; tz[l] += t[2];
     }
