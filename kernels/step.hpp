@@ -54,9 +54,10 @@ CULM_INLINE bool geometry_within(const GeomDesc& G, Vec3 x, double reach) {
 /// The candidate build's test: can a body (axis segment x -+ hl axis, radius r) come within
 /// `extra` of geometry G? For a capsule its axis segment, not only its bounding sphere: the
 /// bending sample's capsules lie along the rollers' sides, and 9 in 10 of the sphere test's
-/// candidates were apart by more than the skin. Every point of an axis moves at most as far
-/// as one of its ends (a convex combination of their displacements), so these candidates
-/// hold under the rule of the pairs (the ends within a half skin, the geometries too).
+/// candidates did not touch (37.6 a step, 3.8 touching). Every point of an axis moves at
+/// most as far as one of its ends (a convex combination of their displacements), so these
+/// candidates hold under the rule of the pairs (the ends within a half skin, the geometries
+/// too).
 CULM_INLINE bool geometry_candidate(const GeomDesc& G, Vec3 x, Vec3 axis, double hl, double r, double extra) {
   using namespace math;
   if (!geometry_within(G, x, r + hl + extra)) return false;
