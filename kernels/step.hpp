@@ -813,40 +813,22 @@ CULM_UNROLL_LANES
     n[l] = inc.off(k + 1) - e0[l];
     most = n[l] > most ? n[l] : most;
   }
-#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
   // Compiled for AVX-512: each sum a vector (x, y, z, 0) and each entry's force and torque
   // one masked load of 3 doubles (the fourth not read), one product and two additions
   // instead of six loads, three products and six additions; each component's additions the
   // same, in the same order (bitwise).
-  {
-    __mmask8 three = 0x7;
-    asm("" : "+k"(three));   // a mask the compiler does not take apart into lanes (gather_8)
-    __m256d Fv[W], Tv[W];
+#if CULM_HAVE_PACK && defined(__AVX512F__) && defined(__AVX512VL__)
+#define CULM_GATHER_VECTORS 1
+  __mmask8 three = 0x7;
+  asm("" : "+k"(three));   // a mask the compiler does not take apart into lanes (gather_8)
+  __m256d Fv[W], Tv[W];
 CULM_UNROLL_LANES
-    for (int l = 0; l < W; ++l) {
-      Fv[l] = _mm256_set_pd(0.0, fz[l], fy[l], fx[l]);
-      Tv[l] = _mm256_setzero_pd();
-    }
-    for (Index q = 0; q < most; ++q)
-CULM_UNROLL_LANES
-      for (int l = 0; l < W; ++l) {
-        if (q >= n[l]) continue;
-        const double *f, *t;
-        double sg;
-        entry_rows<PairsOnly>(la, inc.load(e0[l] + q), f, t, sg);
-        Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(sg), _mm256_maskz_loadu_pd(three, f)));
-        Tv[l] = _mm256_add_pd(Tv[l], _mm256_maskz_loadu_pd(three, t));
-      }
-CULM_UNROLL_LANES
-    for (int l = 0; l < W; ++l) {
-      alignas(32) double a[4], b[4];
-      _mm256_store_pd(a, Fv[l]);
-      _mm256_store_pd(b, Tv[l]);
-      S.fx[h + l] = a[0]; S.fy[h + l] = a[1]; S.fz[h + l] = a[2];
-      S.tx[h + l] = b[0]; S.ty[h + l] = b[1]; S.tz[h + l] = b[2];
-    }
-    return;
+  for (int l = 0; l < W; ++l) {
+    Fv[l] = _mm256_set_pd(0.0, fz[l], fy[l], fx[l]);
+    Tv[l] = _mm256_setzero_pd();
   }
+#else
+#define CULM_GATHER_VECTORS 0
 #endif
   for (Index q = 0; q < most; ++q)
 CULM_UNROLL_LANES
@@ -855,14 +837,27 @@ CULM_UNROLL_LANES
       const double *f, *t;
       double sg;
       entry_rows<PairsOnly>(la, inc.load(e0[l] + q), f, t, sg);
+#if CULM_GATHER_VECTORS
+      Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(sg), _mm256_maskz_loadu_pd(three, f)));
+      Tv[l] = _mm256_add_pd(Tv[l], _mm256_maskz_loadu_pd(three, t));
+#else
       fx[l] += sg * f[0]; fy[l] += sg * f[1]; fz[l] += sg * f[2];
       tx[l] += t[0]; ty[l] += t[1]; tz[l] += t[2];
+#endif
     }
 CULM_UNROLL_LANES
   for (int l = 0; l < W; ++l) {
+#if CULM_GATHER_VECTORS
+    alignas(32) double a[4], b[4];
+    _mm256_store_pd(a, Fv[l]);
+    _mm256_store_pd(b, Tv[l]);
+    fx[l] = a[0]; fy[l] = a[1]; fz[l] = a[2];
+    tx[l] = b[0]; ty[l] = b[1]; tz[l] = b[2];
+#endif
     S.fx[h + l] = fx[l]; S.fy[h + l] = fy[l]; S.fz[h + l] = fz[l];
     S.tx[h + l] = tx[l]; S.ty[h + l] = ty[l]; S.tz[h + l] = tz[l];
   }
+#undef CULM_GATHER_VECTORS
 }
 
 /// Step 6: particle i against its candidate geometries (planes and rollers): the load on
