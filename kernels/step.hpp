@@ -754,28 +754,35 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
 }
 
 /// The arrays a load entry of each kind reads (LoadKind: force and torque, a Vec3 an element
-/// for pairs and bonds alike) and the sign of its force.
+/// for pairs and bonds alike) and the sign of its force, by kind. Each kind's addresses are
+/// moved back by its bits' value (kind * kLoadEntryScale), so that the entry scaled whole,
+/// its kind bits included, is the offset from them: no mask per entry.
 struct LoadArrays {
-  const char* F[4];
-  const char* T[4];
-  double sign[2];
-  bool pairs_only;   ///< no bonds: every entry a pair's, one force array
+  std::uintptr_t F[4];
+  std::uintptr_t T[4];
+  double sign[4];
+  const char* pair_F;   ///< the pairs' forces, not moved back (pairs_only)
+  bool pairs_only;      ///< no bonds: every entry a pair's, one force array
 };
 CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
-  const auto bytes = [](const auto* p) { return reinterpret_cast<const char*>(p); };
-  return {{bytes(c.F.ptr), bytes(c.F.ptr), bytes(b.F.ptr), bytes(b.F.ptr)},
-          {bytes(c.Ti.ptr), bytes(c.Tj.ptr), bytes(b.Ti.ptr), bytes(b.Tj.ptr)},
-          {1.0, -1.0},
+  const auto at = [](const auto* p, int kind) {
+    return reinterpret_cast<std::uintptr_t>(p) - static_cast<std::uintptr_t>(kind * kLoadEntryScale);
+  };
+  return {{at(c.F.ptr, 0), at(c.F.ptr, 1), at(b.F.ptr, 2), at(b.F.ptr, 3)},
+          {at(c.Ti.ptr, 0), at(c.Tj.ptr, 1), at(b.Ti.ptr, 2), at(b.Tj.ptr, 3)},
+          {1.0, -1.0, 1.0, -1.0},
+          reinterpret_cast<const char*>(c.F.ptr),
           b.n == 0};
 }
 /// A load entry's force and torque (their x, y and z) and the force's sign.
 template <bool PairsOnly>
 CULM_INLINE void entry_rows(const LoadArrays& la, LoadEntry entry, const double*& f, const double*& t, double& sg) {
   const int kind = static_cast<int>(entry & 3u);
-  const Index off = static_cast<Index>(entry & ~3u) * kLoadEntryScale;
-  f = reinterpret_cast<const double*>((PairsOnly ? la.F[0] : la.F[kind]) + off);
+  const std::uintptr_t off = static_cast<std::uintptr_t>(entry) * kLoadEntryScale;
+  f = PairsOnly ? reinterpret_cast<const double*>(la.pair_F + static_cast<Index>(entry & ~3u) * kLoadEntryScale)
+                : reinterpret_cast<const double*>(la.F[kind] + off);
   t = reinterpret_cast<const double*>(la.T[kind] + off);
-  sg = la.sign[kind & 1];
+  sg = la.sign[kind];
 }
 /// The gathered loads of WS particles, component by component (what finish_batch puts in
 /// lanes).
@@ -802,15 +809,16 @@ CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, c
   // the sums in locals (registers once the lane loops are unrolled), not in S: a sum
   // kept in memory waits on its own store at every entry
   double fx[W], fy[W], fz[W], tx[W], ty[W], tz[W];
-  Index e0[W], n[W], most = 0;
+  const LoadEntry* e0[W];
+  Index n[W], most = 0;
 CULM_UNROLL_LANES
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     const Vec3 f0 = p.mass(k) * gravity + p.fext(k);
     fx[l] = f0.x; fy[l] = f0.y; fz[l] = f0.z;
     tx[l] = 0; ty[l] = 0; tz[l] = 0;
-    e0[l] = inc.off(k);
-    n[l] = inc.off(k + 1) - e0[l];
+    e0[l] = inc.load.ptr + inc.off(k);
+    n[l] = inc.off(k + 1) - inc.off(k);
     most = n[l] > most ? n[l] : most;
   }
   // Compiled for AVX-512: each sum a vector (x, y, z, 0) and each entry's force and torque
@@ -836,7 +844,7 @@ CULM_UNROLL_LANES
       if (q >= n[l]) continue;
       const double *f, *t;
       double sg;
-      entry_rows<PairsOnly>(la, inc.load(e0[l] + q), f, t, sg);
+      entry_rows<PairsOnly>(la, e0[l][q], f, t, sg);
 #if CULM_GATHER_VECTORS
       Fv[l] = _mm256_add_pd(Fv[l], _mm256_mul_pd(_mm256_set1_pd(sg), _mm256_maskz_loadu_pd(three, f)));
       Tv[l] = _mm256_add_pd(Tv[l], _mm256_maskz_loadu_pd(three, t));
