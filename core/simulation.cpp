@@ -231,6 +231,10 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
 void Simulation::rebuild_neighbours() {
   particles.to_host();
   const Index n = particles.size();
+  // one contact set for every pair where all particles share a type and a world
+  uniform_set_ = n > 0 ? static_cast<Index>(tables.idx(particles.world[0], particles.type[0], particles.type[0])) : -1;
+  for (Index k = 1; k < n && uniform_set_ >= 0; ++k)
+    if (particles.world[k] != particles.world[0] || particles.type[k] != particles.type[0]) uniform_set_ = -1;
   PairExclusion excluded;
   if (!settings.bonded_contacts && bonds.size() > 0) {
     // the intact bonds are their pairs' only interaction
@@ -696,6 +700,12 @@ kernels::PairView Simulation::pair_view() {
   return c;
 }
 
+kernels::TableView Simulation::table_view() {
+  kernels::TableView v{tables.ntypes(), contact_table_.span()};
+  if (uniform_set_ >= 0) v.uniform = v.contact.ptr + uniform_set_;
+  return v;
+}
+
 kernels::IncidenceView Simulation::incidence_view() {
   kernels::IncidenceView v;
   v.off = load_off_.span();
@@ -753,7 +763,7 @@ void Simulation::initialize() {
   // forces at t = 0 for the first half kick
   upload_geometry();
   kernels::ParticleView p = particles.view();
-  kernels::TableView tab{T, contact_table_.span()};
+  const kernels::TableView tab = table_view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
   ahead_ = false;
   kernels::finish_step<kernels::HertzMindlinLaw>(p, pair_view(), bonds.view(), incidence_view(), geom_view(), tab,
@@ -797,8 +807,7 @@ void Simulation::step(bool read_after) {
     rebuild_neighbours();
   upload_geometry();
   phase_.neighbours += clock.lap();
-  const int T = tables.ntypes();
-  kernels::TableView tab{T, contact_table_.span()};
+  const kernels::TableView tab = table_view();
   const kernels::PairView c = pair_view();
   // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);

@@ -198,6 +198,9 @@ class Simulation {
   std::vector<std::pair<int, int>> candidate_list();
   /// Verlet skin in use (m).
   double skin() const { return skin_; }
+  /// The contact set every candidate pair takes (Tables::idx; all particles of one type in
+  /// one world), read without a lookup per pair; -1: none (tests).
+  Index uniform_contact_set() const { return uniform_set_; }
 
  private:
   void upload_geometry();
@@ -208,6 +211,7 @@ class Simulation {
   kernels::GeomView geom_view();
   kernels::PairView pair_view();
   kernels::IncidenceView incidence_view();
+  kernels::TableView table_view();
 
   double dt_ = 0, time_ = 0, skin_ = 0;
   std::int64_t steps_ = 0;
@@ -258,6 +262,7 @@ class Simulation {
   std::vector<Vec3> geo_force_;
   std::vector<Vec3> geo_ref_;   // each geometry's displacement at the last neighbour build
   Array<kernels::ContactParams> contact_table_;
+  Index uniform_set_ = -1;   ///< the contact set all pairs share (kernels::TableView::uniform), -1: none
 };
 
 }  // namespace culm

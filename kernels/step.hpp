@@ -509,7 +509,8 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
       // one world, the usual case) broadcast, and a table of one set not looked up
       const ContactParams* pl[W];
       bool one_set = true;
-      if (tab.contact.n == 1) pl[0] = &tab.contact(0);
+      if (tab.uniform) pl[0] = tab.uniform;
+      else if (tab.contact.n == 1) pl[0] = &tab.contact(0);
       else
         for (int l = 0; l < W; ++l) {
           pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));

@@ -128,6 +128,9 @@ constexpr Index kSensorBlock = 64;
 struct TableView {
   int ntypes = 0;
   Span<ContactParams> contact;
+  /// The set every candidate pair takes where they all take one (all particles of one type
+  /// in one world): read without a lookup per pair; null: looked up pair by pair.
+  const ContactParams* uniform = nullptr;
   CULM_INLINE const ContactParams& at(int world, int a, int b) const {
     return contact((static_cast<Index>(world) * ntypes + a) * ntypes + b);
   }

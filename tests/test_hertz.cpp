@@ -591,3 +591,63 @@ TEST_CASE("contact pairs in SIMD lanes (2, 4, 8 at once) give the one-pair kerne
               static_cast<long long>(n), static_cast<long long>(sim.particles.size()), static_cast<long long>(touching),
               paths.c_str());
 }
+
+// TableView::uniform: where every particle has one type in one world, the pair kernel reads
+// that one contact set instead of looking each pair's up. The Simulation picks the set of
+// the particles' type (not the first in the table), none once a second type is in; the
+// loads with it are the lookup's bit for bit, and a uniform set that is not the pairs' own
+// gives other loads (the kernel reads it).
+TEST_CASE("one contact set for all pairs (one type, one world): the loads of the per-pair lookup bit for bit",
+          "[hertz][lanes]") {
+  Simulation sim;
+  T::setup_tables(sim, {T::internode(), T::steel()}, T::coefficients(0.5, 0.05, 0.0));
+  sim.tables.set_contact(0, 1, 1, PairCoefficients{0.3, 0.6, 0.05, true});   // type 1's set: its own friction
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const auto rv = [&](double s) { return Vec3{s * u(rng), s * u(rng), s * u(rng)}; };
+  const double r = 1e-3, len = 6e-3, pitch = 4e-3;
+  for (int a = 0; a < 5; ++a)
+    for (int b = 0; b < 5; ++b)
+      for (int c = 0; c < 3; ++c) {
+        const Vec3 x = Vec3{a * pitch, b * pitch, c * pitch} + rv(0.3 * r);
+        sim.particles.add(T::capsule(sim, 1, x, rv(1.0) + Vec3{0, 0, 1.5}, r, len, rv(0.3), rv(300)));
+      }
+  sim.settings.dt = 1e-8;
+  sim.settings.skin = 1.5e-3;
+  sim.initialize();
+  const Index own = static_cast<Index>(sim.tables.idx(0, 1, 1));
+  CHECK(sim.uniform_contact_set() == own);
+  const int nt = sim.tables.ntypes();
+  std::vector<kernels::ContactParams> table(static_cast<std::size_t>(nt * nt));
+  for (int a = 0; a < nt; ++a)
+    for (int b = 0; b < nt; ++b) table[sim.tables.idx(0, a, b)] = sim.tables.contact_params(0, a, b);
+  const kernels::TableView lookup{nt, {table.data(), static_cast<Index>(table.size())}};
+  kernels::TableView uniform = lookup, other = lookup;
+  uniform.uniform = &table[static_cast<std::size_t>(own)];
+  other.uniform = &table[sim.tables.idx(0, 0, 0)];
+  PairBuffers c0;
+  for (const auto& [i, j] : sim.candidate_list()) {
+    c0.i.push_back(i); c0.j.push_back(j);
+    c0.shear.push_back(rv(1e-6)); c0.F.push_back(Vec3{}); c0.Ti.push_back(Vec3{}); c0.Tj.push_back(Vec3{});
+    c0.touching.push_back(1);
+  }
+  const PairBuffers one = pairs_at_width<1>(sim, c0, lookup, sim.dt());
+  Index touching = 0;
+  for (const unsigned char t : one.touching) touching += t;
+  CHECK(touching > 10);
+  const auto same = [&](const PairBuffers& w) {
+    return T::same_bits(w.shear, one.shear) && T::same_bits(w.F, one.F) && T::same_bits(w.Ti, one.Ti) &&
+           T::same_bits(w.Tj, one.Tj);
+  };
+  CHECK(same(pairs_at_width<1>(sim, c0, uniform, sim.dt())));
+  const std::string paths = T::on_each_dispatch(
+      [&] { CHECK(same(pairs_at_width<culm::math::kLanes>(sim, c0, uniform, sim.dt()))); });
+  CHECK_FALSE(same(pairs_at_width<1>(sim, c0, other, sim.dt())));
+  CHECK_FALSE(same(pairs_at_width<culm::math::kLanes>(sim, c0, other, sim.dt())));
+  // a particle of the other type: each pair's set looked up again
+  sim.particles.add(T::capsule(sim, 0, Vec3{-0.05, 0, 0}, Vec3{0, 0, 1}, r, len, Vec3{}, Vec3{}));
+  sim.rebuild_neighbours();
+  CHECK(sim.uniform_contact_set() == -1);
+  std::printf("[uniform set] %zu candidates (%lld touching), set %lld, dispatched as %s: bitwise the lookup's\n",
+              c0.i.size(), static_cast<long long>(touching), static_cast<long long>(own), paths.c_str());
+}
