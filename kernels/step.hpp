@@ -506,11 +506,11 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
       const R inv = 1.0 / (rs * msum);
       const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
       // each lane's parameters, read once; one set for all lanes (one material pair in
-      // one world, the usual case) broadcast, and a table of one set not looked up
+      // one world, the usual case) broadcast, and one set for every pair
+      // (TableView::uniform, a table of one set included) not looked up
       const ContactParams* pl[W];
       bool one_set = true;
       if (tab.uniform) pl[0] = tab.uniform;
-      else if (tab.contact.n == 1) pl[0] = &tab.contact(0);
       else
         for (int l = 0; l < W; ++l) {
           pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
@@ -762,8 +762,7 @@ struct LoadArrays {
   std::uintptr_t F[4];
   std::uintptr_t T[4];
   double sign[4];
-  const char* pair_F;   ///< the pairs' forces, not moved back (pairs_only)
-  bool pairs_only;      ///< no bonds: every entry a pair's, one force array
+  bool pairs_only;   ///< no bonds: every entry a pair's, one force array (F[0], not moved back)
 };
 CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
   const auto at = [](const auto* p, int kind) {
@@ -772,7 +771,6 @@ CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
   return {{at(c.F.ptr, 0), at(c.F.ptr, 1), at(b.F.ptr, 2), at(b.F.ptr, 3)},
           {at(c.Ti.ptr, 0), at(c.Tj.ptr, 1), at(b.Ti.ptr, 2), at(b.Tj.ptr, 3)},
           {1.0, -1.0, 1.0, -1.0},
-          reinterpret_cast<const char*>(c.F.ptr),
           b.n == 0};
 }
 /// A load entry's force and torque (their x, y and z) and the force's sign.
@@ -780,8 +778,8 @@ template <bool PairsOnly>
 CULM_INLINE void entry_rows(const LoadArrays& la, LoadEntry entry, const double*& f, const double*& t, double& sg) {
   const int kind = static_cast<int>(entry & 3u);
   const std::uintptr_t off = static_cast<std::uintptr_t>(entry) * kLoadEntryScale;
-  f = PairsOnly ? reinterpret_cast<const double*>(la.pair_F + static_cast<Index>(entry & ~3u) * kLoadEntryScale)
-                : reinterpret_cast<const double*>(la.F[kind] + off);
+  f = reinterpret_cast<const double*>(PairsOnly ? la.F[0] + static_cast<std::uintptr_t>(entry & ~3u) * kLoadEntryScale
+                                                : la.F[kind] + off);
   t = reinterpret_cast<const double*>(la.T[kind] + off);
   sg = la.sign[kind];
 }

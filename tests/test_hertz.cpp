@@ -493,6 +493,26 @@ PairBuffers pairs_at_width(Simulation& sim, PairBuffers c, kernels::TableView ta
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw, W>(sim.particles.view(), c.view(), tab, dt);
   return c;
 }
+/// World 0's contact sets as the kernels take them (Tables::idx order), outside the Simulation.
+std::vector<kernels::ContactParams> world_table(const Simulation& sim) {
+  const int nt = sim.tables.ntypes();
+  std::vector<kernels::ContactParams> table(static_cast<std::size_t>(nt * nt));
+  for (int a = 0; a < nt; ++a)
+    for (int b = 0; b < nt; ++b) table[sim.tables.idx(0, a, b)] = sim.tables.contact_params(0, a, b);
+  return table;
+}
+/// Every candidate of sim with some history and stale loads (rv(scale): a random vector),
+/// flagged touching: an apart one is cleared.
+template <class RV>
+PairBuffers flagged_candidates(Simulation& sim, RV&& rv) {
+  PairBuffers c;
+  for (const auto& [i, j] : sim.candidate_list()) {
+    c.i.push_back(i); c.j.push_back(j);
+    c.shear.push_back(rv(1e-6)); c.F.push_back(rv(1.0)); c.Ti.push_back(rv(1e-3)); c.Tj.push_back(rv(1e-3));
+    c.touching.push_back(1);
+  }
+  return c;
+}
 }  // namespace
 
 // A loose heap of capsules and spheres (every pair kind: crossed, parallel side by side
@@ -534,18 +554,9 @@ TEST_CASE("contact pairs in SIMD lanes (2, 4, 8 at once) give the one-pair kerne
   sim.settings.dt = 1e-8;
   sim.settings.skin = 1.5e-3;   // a wide skin: many candidates apart
   sim.initialize();
-  const int nt = sim.tables.ntypes();
-  std::vector<kernels::ContactParams> table(static_cast<std::size_t>(nt * nt));
-  for (int a = 0; a < nt; ++a)
-    for (int b = 0; b < nt; ++b) table[sim.tables.idx(0, a, b)] = sim.tables.contact_params(0, a, b);
-  const kernels::TableView tab{nt, {table.data(), static_cast<Index>(table.size())}};
-  // every candidate with some history and stale loads, flagged touching: an apart one is cleared
-  PairBuffers c0;
-  for (const auto& [i, j] : sim.candidate_list()) {
-    c0.i.push_back(i); c0.j.push_back(j);
-    c0.shear.push_back(rv(1e-6)); c0.F.push_back(rv(1.0)); c0.Ti.push_back(rv(1e-3)); c0.Tj.push_back(rv(1e-3));
-    c0.touching.push_back(1);
-  }
+  std::vector<kernels::ContactParams> table = world_table(sim);
+  const kernels::TableView tab{sim.tables.ntypes(), {table.data(), static_cast<Index>(table.size())}};
+  const PairBuffers c0 = flagged_candidates(sim, rv);
   const Index n = static_cast<Index>(c0.i.size());
   REQUIRE(n % 8 != 0);
   const PairBuffers one = pairs_at_width<1>(sim, c0, tab, sim.dt());
@@ -617,20 +628,12 @@ TEST_CASE("one contact set for all pairs (one type, one world): the loads of the
   sim.initialize();
   const Index own = static_cast<Index>(sim.tables.idx(0, 1, 1));
   CHECK(sim.uniform_contact_set() == own);
-  const int nt = sim.tables.ntypes();
-  std::vector<kernels::ContactParams> table(static_cast<std::size_t>(nt * nt));
-  for (int a = 0; a < nt; ++a)
-    for (int b = 0; b < nt; ++b) table[sim.tables.idx(0, a, b)] = sim.tables.contact_params(0, a, b);
-  const kernels::TableView lookup{nt, {table.data(), static_cast<Index>(table.size())}};
+  std::vector<kernels::ContactParams> table = world_table(sim);
+  const kernels::TableView lookup{sim.tables.ntypes(), {table.data(), static_cast<Index>(table.size())}};
   kernels::TableView uniform = lookup, other = lookup;
   uniform.uniform = &table[static_cast<std::size_t>(own)];
   other.uniform = &table[sim.tables.idx(0, 0, 0)];
-  PairBuffers c0;
-  for (const auto& [i, j] : sim.candidate_list()) {
-    c0.i.push_back(i); c0.j.push_back(j);
-    c0.shear.push_back(rv(1e-6)); c0.F.push_back(Vec3{}); c0.Ti.push_back(Vec3{}); c0.Tj.push_back(Vec3{});
-    c0.touching.push_back(1);
-  }
+  const PairBuffers c0 = flagged_candidates(sim, rv);
   const PairBuffers one = pairs_at_width<1>(sim, c0, lookup, sim.dt());
   Index touching = 0;
   for (const unsigned char t : one.touching) touching += t;
