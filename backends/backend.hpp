@@ -278,55 +278,81 @@ inline void cpu_relax() {
 }
 }  // namespace detail
 
-/// Spins of parallel_max_then's barrier before it yields the CPU (about 20 us of pauses,
-/// as culm's GOMP_SPINCOUNT).
+/// Spins of team_steps' waits before they yield the CPU (about 20 us of pauses, as
+/// culm's GOMP_SPINCOUNT).
 constexpr int kBarrierSpins = 1000;
 
-/// Two loops, the second after every item of the first is done: f1(i, acc) for i in [0,
-/// n1), then f2(i, acc) for i in [0, n2); r gets the largest acc. The first loop's range is
-/// cut evenly among the threads, in order (thread k takes the k-th stretch); the second's
-/// items are dealt one at a time to whichever thread asks next (few items of uneven cost:
-/// the thread that left the barrier first takes more). OpenMP: one parallel region with a
-/// barrier of its own between the loops (a region wakes the team, which with the passive
-/// wait policy takes a few microseconds; the barrier costs less, and no system call); the
-/// other backends: two loops. Host execution spaces (the functors are called with host data).
-template <class F1, class F2, class T>
-void parallel_max_then(const char* label, Index n1, const F1& f1, Index n2, const F2& f2, Max<T> r) {
-  using Op = detail::MaxOp<T>;
-  T total = Op::init();
-#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
-  (void)label;
-  std::atomic<Index> next{0};
-  std::atomic<int> arrived{0};
-#pragma omp parallel
-  {
-    const int nt = omp_get_num_threads(), k = omp_get_thread_num();
-    T local = Op::init();
-    const auto run = [&](Index n, const auto& f) {
-      const Index chunk = n / nt, extra = n % nt;
-      const Index b = k * chunk + std::min<Index>(k, extra), e = b + chunk + (k < extra ? 1 : 0);
-      for (Index i = b; i < e; ++i) f(i, local);
-    };
-    run(n1, f1);
-    // the barrier: libgomp's makes a futex wake (a system call, about 1 us on this kind of
-    // VM) on every barrier, with or without a waiting thread; this one spins, then yields
-    // the CPU while it waits (as the passive policy would, for a thread held up elsewhere)
-    if (arrived.fetch_add(1, std::memory_order_acq_rel) + 1 < nt)
-      for (int spin = 0; arrived.load(std::memory_order_acquire) < nt; ++spin) {
-        if (spin < kBarrierSpins) detail::cpu_relax();
-        else std::this_thread::yield();
-      }
-    for (Index i = next.fetch_add(1, std::memory_order_relaxed); i < n2; i = next.fetch_add(1, std::memory_order_relaxed))
-      f2(i, local);
-#pragma omp critical(culm_reduce)
-    Op::join(total, local);
+namespace detail {
+/// Waits until counter reaches at least v: spins, then yields the CPU (as the passive wait
+/// policy would, for a thread held up elsewhere). libgomp's barrier makes a futex wake (a
+/// system call, about 1 us on this kind of VM) every time, with or without a waiting thread.
+inline void wait_at_least(const std::atomic<Index>& counter, Index v) {
+  for (int spin = 0; counter.load(std::memory_order_acquire) < v; ++spin) {
+    if (spin < kBarrierSpins) cpu_relax();
+    else std::this_thread::yield();
   }
-#else
-  (void)label;
-  for (Index i = 0; i < n1; ++i) f1(i, total);
-  for (Index i = 0; i < n2; ++i) f2(i, total);
+}
+}  // namespace detail
+
+/// Steps of a team of `parts` workers, up to `steps` of them: in step n, every part s runs
+/// first(s, n), then second(s, n); the m items mid(i, n), i in [0, m), are dealt one at a
+/// time to whichever thread asks next once it is done with its parts' second, each after
+/// every part's first of the step (a thread that finishes first takes more: the step's
+/// uneven costs even out); once all of the step is done, the last thread calls go(n)
+/// alone, and the team takes step n + 1 if go returned true. Returns the steps taken. So
+/// a step's second(s, n) may overlap other parts' first and second and the mid items, and
+/// nothing of step n + 1 begins before all of step n is done: one synchronisation a step,
+/// where a loop a step would make two (the fork and the join) and a barrier a third.
+/// OpenMP: one parallel region for all the steps, a thread a part, at most as many as the
+/// threads (a smaller team takes several parts in turn; one thread: as the other
+/// backends); the other backends: first, then second, of every part, the mid items and go,
+/// in order on the calling thread. mid and go must not throw. Host execution spaces (the
+/// functors are called with host data).
+template <class F1, class F2, class FM, class FG>
+Index team_steps(int parts, Index steps, const F1& first, const F2& second, Index m, const FM& mid, const FG& go) {
+  if (steps <= 0 || parts <= 0) return 0;
+#if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
+  const int team = std::min(parts, omp_get_max_threads());
+  if (team > 1) {
+    std::atomic<Index> firsts{0}, dealt{0}, ends{0}, released{0};
+    std::atomic<bool> more{true};
+    Index taken = 0;
+#pragma omp parallel num_threads(team)
+    {
+      const int nt = omp_get_num_threads(), k = omp_get_thread_num();
+      for (Index n = 0;; ++n) {
+        for (int s = k; s < parts; s += nt) {
+          first(s, n);
+          firsts.fetch_add(1, std::memory_order_acq_rel);
+        }
+        for (int s = k; s < parts; s += nt) second(s, n);
+        if (m > 0) {
+          detail::wait_at_least(firsts, (n + 1) * parts);
+          for (Index i = dealt.fetch_add(1, std::memory_order_relaxed); i < m; i = dealt.fetch_add(1, std::memory_order_relaxed))
+            mid(i, n);
+        }
+        if (ends.fetch_add(1, std::memory_order_acq_rel) + 1 == (n + 1) * nt) {
+          const bool on = go(n) && n + 1 < steps;
+          if (!on) taken = n + 1;
+          dealt.store(0, std::memory_order_relaxed);
+          more.store(on, std::memory_order_relaxed);
+          released.store(n + 1, std::memory_order_release);
+        } else {
+          detail::wait_at_least(released, n + 1);
+        }
+        if (!more.load(std::memory_order_relaxed)) break;
+      }
+    }
+    return taken;
+  }
 #endif
-  r.ref = total;
+  for (Index n = 0; n < steps; ++n) {
+    for (int s = 0; s < parts; ++s) first(s, n);
+    for (int s = 0; s < parts; ++s) second(s, n);
+    for (Index i = 0; i < m; ++i) mid(i, n);
+    if (!go(n)) return n + 1;
+  }
+  return steps;
 }
 
 /// parallel_reduce(label, n, f, Max<T>(r)): f(i, acc) updates acc. grain, bal: as parallel_for.

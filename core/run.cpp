@@ -150,13 +150,17 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   const std::int64_t series_every = std::max<std::int64_t>(1, every / 10);
   Progress progress(nsteps, !opt.quiet, "run");
   const double t0 = wall_time();
-  for (std::int64_t s = 1; s <= nsteps; ++s) {
-    const bool sample = s % series_every == 0 || s == nsteps;
-    const bool frame = w && (s % every == 0 || s == nsteps);
-    // the steps after which nothing reads the particles let the next one begin in their last pass
-    sim.step(sample || frame);
-    if (sample) series.sample(sim);
-    if (frame) write_frame(*w, sim);
+  for (std::int64_t s = 0; s < nsteps;) {
+    // the steps up to the next one after which the series or a frame reads the particles,
+    // in one call: those before it let the next one begin in their last pass, and the
+    // sweep takes them in one go
+    const auto next_multiple = [s](std::int64_t k) { return (s / k + 1) * k; };
+    std::int64_t next = std::min(nsteps, next_multiple(series_every));
+    if (w) next = std::min(next, next_multiple(every));
+    sim.advance(next - s, true);
+    s = next;
+    if (s % series_every == 0 || s == nsteps) series.sample(sim);
+    if (w && (s % every == 0 || s == nsteps)) write_frame(*w, sim);
     progress.update(s);
   }
   const double wall = wall_time() - t0;

@@ -408,9 +408,12 @@ void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int
   sweep_.stretch_at.assign(h.stretch_at);
   sweep_.stretch_pair.assign(h.stretch_pair);
   sweep_.stretch_bond.assign(h.stretch_bond);
+  sweep_.inner_pair.assign(h.inner_pair);
+  sweep_.inner_bond.assign(h.inner_bond);
   sweep_.deferred_blocks.assign(h.deferred_blocks);
   sweep_.deferred.assign(h.deferred);
   sweep_.broke.assign(std::vector<int>(h.stretch_at.size() - 1, 0));
+  sweep_.value.assign(std::vector<double>(h.stretch_at.size() - 1, 0.0));
   sweep_.seconds.assign(std::vector<double>(h.stretch_at.size() - 1, 0.0));
 }
 
@@ -438,9 +441,12 @@ kernels::SweepPlan Simulation::sweep_plan() {
   s.stretch_at = sweep_.stretch_at.span();
   s.stretch_pair = sweep_.stretch_pair.span();
   s.stretch_bond = sweep_.stretch_bond.span();
+  s.inner_pair = sweep_.inner_pair.span();
+  s.inner_bond = sweep_.inner_bond.span();
   s.deferred = sweep_.deferred.span();
   s.deferred_blocks = sweep_.deferred_blocks.span();
   s.broke = sweep_.broke.span();
+  s.value = sweep_.value.span();
   s.seconds = sweep_.seconds.span();
   return s;
 }
@@ -484,10 +490,10 @@ void Simulation::build_geometry_candidates() {
   geo_shear_.assign(shear);
 }
 
-double Simulation::geometry_moved() const {
+double Simulation::geometry_moved(double t) const {
   double m = 0;
   for (std::size_t g = 0; g < geometries.size(); ++g)
-    m = std::max(m, norm(geometries[g].displacement(time_) - geo_ref_[g]));
+    m = std::max(m, norm(geometries[g].displacement(t) - geo_ref_[g]));
   return m;
 }
 
@@ -599,6 +605,34 @@ SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, cons
   h = best;
   for (Index blk = 0; blk < nblk; ++blk)
     if (h.deferred[blk]) h.deferred_blocks.push_back(blk);
+  // each stretch's inner run of [e0, e1): the longest between the elements that involve a
+  // deferred particle, its ends at multiples of A (or at e1)
+  const auto inner_run = [&](Index e0, Index e1, const auto& touches, std::vector<Index>& out) {
+    Index best_b = e0, best_e = e0, after = e0;   // after: 1 + the last touching element so far
+    const auto consider = [&](Index gap_b, Index gap_e) {
+      const Index b = std::min(e1, up(gap_b, e1)), e = gap_e == e1 ? e1 : std::max(b, gap_e / A * A);
+      if (e - b > best_e - best_b) { best_b = b; best_e = e; }
+    };
+    for (Index e = e0; e < e1; ++e)
+      if (touches(e)) {
+        consider(after, e);
+        after = e + 1;
+      }
+    consider(after, e1);
+    out.push_back(best_b);
+    out.push_back(best_e);
+  };
+  const auto deferred_particle = [&](Index k) { return h.deferred[k / S] != 0; };
+  Index row = 0;
+  for (Index s = 0; s < ns; ++s) {
+    inner_run(h.stretch_pair[s], h.stretch_pair[s + 1], [&](Index e) {
+      while (pair_off[row + 1] <= e) ++row;
+      return deferred_particle(row) || deferred_particle(pair_j[e]);
+    }, h.inner_pair);
+    inner_run(h.stretch_bond[s], h.stretch_bond[s + 1], [&](Index m) {
+      return deferred_particle(bond_i[m]) || deferred_particle(bond_j[m]);
+    }, h.inner_bond);
+  }
   return h;
 }
 
@@ -786,7 +820,13 @@ struct PhaseClock {
 };
 }  // namespace
 
-void Simulation::step(bool read_after) {
+void Simulation::step(bool read_after) { advance(1, read_after); }
+
+void Simulation::advance(std::int64_t n, bool read_after) {
+  while (n > 0) n -= advance_some(n, read_after);
+}
+
+std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
   if (!initialized_) initialize();
   PhaseClock clock;
   kernels::ParticleView p = particles.view();
@@ -801,7 +841,7 @@ void Simulation::step(bool read_after) {
   const int G = static_cast<int>(geometries.size());
   // the geometry candidates hold while the particles' displacement (at most a half skin
   // from the references, plus their shift) and the geometries' add up to a skin
-  const double moved = G > 0 ? geometry_moved() : 0.0;
+  const double moved = G > 0 ? geometry_moved(time_) : 0.0;
   if (rebuild_due_ || moved + norm(ref_shift_) > 0.5 * skin_ ||
       (maxd2 > 0.25 * skin_ * skin_ && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();
@@ -813,53 +853,85 @@ void Simulation::step(bool read_after) {
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
   const kernels::BondView b = bonds.view();
   const kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
-  const kernels::Finish mode = read_after ? kernels::Finish::Kick : kernels::Finish::KickStart;
-  double fin = 0;
-  bool broke = false;
+  constexpr double inf = std::numeric_limits<double>::infinity();
   if (sweep && backend::host_execution()) {
     const kernels::SweepPlan plan = sweep_plan();
-    fin = kernels::sweep_step<kernels::HertzMindlinLaw, kernels::BondV2Law>(
-        p, c, tab, b, bo, incidence_view(), geom_view(), settings.gravity, dt_, scheme, settings.max_speed, mode,
-        x_ref_.span(), bad_blk_.span(), plan, broke);
+    const std::int64_t steps = std::min(n, kSweepSteps);
+    const kernels::Finish last = read_after && steps == n ? kernels::Finish::Kick : kernels::Finish::KickStart;
+    std::int64_t taken = 0;
+    bool failed = false;
+    // after each step, on one thread: the rest of the step (as in the three passes below),
+    // then the next step's start where it builds no lists (a build ends the go, and the
+    // next call makes it)
+    const auto after = [&](double fin, bool broke) {
+      ++taken;
+      if (G > 0) sum_geometry_forces();
+      // a broken bond's pair joins the contact search at the next step's build
+      if (broke && !settings.bonded_contacts) rebuild_due_ = true;
+      if (fin == inf) {
+        failed = true;
+        return false;
+      }
+      if (taken == steps && last == kernels::Finish::Kick) return false;
+      ahead_ = true;
+      ahead_maxd2_ = fin;
+      if (taken == steps) return false;
+      const double t = time_ + dt_;
+      const double moved_then = G > 0 ? geometry_moved(t) : 0.0;
+      if (rebuild_due_ || moved_then + norm(ref_shift_) > 0.5 * skin_ || fin > 0.25 * skin_ * skin_) return false;
+      ahead_ = false;
+      time_ = t;
+      ++steps_;
+      upload_geometry();
+      return true;
+    };
+    kernels::sweep_steps<kernels::HertzMindlinLaw, kernels::BondV2Law>(
+        p, c, tab, b, bo, incidence_view(), geom_view(), settings.gravity, dt_, scheme, settings.max_speed,
+        x_ref_.span(), bad_blk_.span(), plan, steps, last, after);
     if (sweep_time_.size() > 1) {
       sweep_.seconds.to_host();
       for (std::size_t s = 0; s < sweep_time_.size(); ++s) sweep_time_[s] += sweep_.seconds.host()[s];
-      ++sweep_steps_;
+      sweep_steps_ += taken;
     }
-    if (G > 0) sum_geometry_forces();
     phase_.sweep += clock.lap();
-  } else {
-    kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_, &balance_[1]);
-    phase_.pairs += clock.lap();
-    broke = kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo, &balance_[2]);
-    phase_.bonds += clock.lap();
-    fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab, settings.gravity,
-                                                         dt_, scheme, settings.max_speed, mode, x_ref_.span(),
-                                                         bad_blk_.span(), &balance_[3]);
-    if (G > 0) sum_geometry_forces();
-    phase_.finish += clock.lap();
+    if (failed) numerical_failure();
+    return taken;
   }
+  const bool last_step = n == 1;
+  const kernels::Finish mode = read_after && last_step ? kernels::Finish::Kick : kernels::Finish::KickStart;
+  kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, c, tab, dt_, &balance_[1]);
+  phase_.pairs += clock.lap();
+  const bool broke = kernels::compute_bonds<kernels::BondV2Law>(p, b, dt_, bo, &balance_[2]);
+  phase_.bonds += clock.lap();
+  const double fin = kernels::finish_step<kernels::HertzMindlinLaw>(p, c, b, incidence_view(), geom_view(), tab,
+                                                                    settings.gravity, dt_, scheme, settings.max_speed,
+                                                                    mode, x_ref_.span(), bad_blk_.span(), &balance_[3]);
+  if (G > 0) sum_geometry_forces();
+  phase_.finish += clock.lap();
   // a broken bond's pair joins the contact search at the next step's build
   if (broke && !settings.bonded_contacts) rebuild_due_ = true;
-  if (fin == std::numeric_limits<double>::infinity()) {
-    particles.to_host();
-    bad_blk_.to_host();
-    Index bad = 0;
-    for (Index e = 0; e < bad_blk_.size(); ++e) bad = std::max(bad, bad_blk_[e]);
-    const Index k = bad - 1;
-    const Vec3 v = particles.v[k];
-    std::ostringstream os;
-    os << "numerical failure at step " << steps_ << " (t = " << time_ << " s): particle " << particles.id[k]
-       << " has velocity (" << v.x << ", " << v.y << ", " << v.z << ") m/s, beyond the limit of "
-       << settings.max_speed << " m/s or not finite. The time step " << dt_
-       << " s is probably too large for the contact or bond stiffness: try a smaller simulation.dt_fraction "
-          "or simulation.dt, and check for initial overlaps.";
-    throw NumericalError(os.str());
-  }
-  if (!read_after) {
+  if (fin == inf) numerical_failure();
+  if (mode == kernels::Finish::KickStart) {
     ahead_ = true;
     ahead_maxd2_ = fin;
   }
+  return 1;
+}
+
+void Simulation::numerical_failure() {
+  particles.to_host();
+  bad_blk_.to_host();
+  Index bad = 0;
+  for (Index e = 0; e < bad_blk_.size(); ++e) bad = std::max(bad, bad_blk_[e]);
+  const Index k = bad - 1;
+  const Vec3 v = particles.v[k];
+  std::ostringstream os;
+  os << "numerical failure at step " << steps_ << " (t = " << time_ << " s): particle " << particles.id[k]
+     << " has velocity (" << v.x << ", " << v.y << ", " << v.z << ") m/s, beyond the limit of "
+     << settings.max_speed << " m/s or not finite. The time step " << dt_
+     << " s is probably too large for the contact or bond stiffness: try a smaller simulation.dt_fraction "
+        "or simulation.dt, and check for initial overlaps.";
+  throw NumericalError(os.str());
 }
 
 void Simulation::sum_geometry_forces() {
@@ -912,7 +984,8 @@ std::size_t Simulation::bytes() const {
          geo_idx_.bytes() + geo_shear_.bytes() +
          geo_pf_.bytes() + bad_blk_.bytes() + sweep_.pair_end.bytes() + sweep_.bond_end.bytes() +
          sweep_.stretch_at.bytes() + sweep_.stretch_pair.bytes() + sweep_.stretch_bond.bytes() +
-         sweep_.deferred_blocks.bytes() + sweep_.deferred.bytes() + sweep_.broke.bytes() + sweep_.seconds.bytes();
+         sweep_.inner_pair.bytes() + sweep_.inner_bond.bytes() + sweep_.deferred_blocks.bytes() +
+         sweep_.deferred.bytes() + sweep_.broke.bytes() + sweep_.value.bytes() + sweep_.seconds.bytes();
 }
 
 std::vector<std::pair<int, int>> Simulation::candidate_list() {

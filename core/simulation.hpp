@@ -106,9 +106,10 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
                      const int* bond_i, const int* bond_j, std::vector<Index>& off,
                      std::vector<kernels::LoadEntry>& load);
 
-/// sweep_step's plan (kernels::SweepPlan) on the host, per sensor block of n particles.
+/// sweep_steps' plan (kernels::SweepPlan) on the host, per sensor block of n particles.
 struct SweepPlanHost {
   std::vector<Index> pair_end, bond_end, stretch_at, stretch_pair, stretch_bond, deferred_blocks;
+  std::vector<Index> inner_pair, inner_bond;   ///< per stretch: the begin and end of its inner ranges
   std::vector<unsigned char> deferred;
   std::vector<double> stretch_work;   ///< the estimate of each stretch's work the cut balanced
 };
@@ -120,8 +121,11 @@ struct SweepPlanHost {
 /// a block at a time). The stretches cut the particles (between any two) by an estimate of
 /// their work (a particle's final pass as 3 pairs or bonds), their pairs and bonds at the
 /// cuts rounded up to kernels::kStretchAlign; a block is deferred where a cut passes
-/// through it or a pair or bond another stretch computes involves one of its particles. cost: per block, a factor on its estimate (the
-/// time per unit of work its stretch took, measured; empty: 1).
+/// through it or a pair or bond another stretch computes involves one of its particles.
+/// Each stretch's inner pairs and bonds: the longest run of its ranges (ends at multiples
+/// of kernels::kStretchAlign) between those that involve a deferred particle. cost: per
+/// block, a factor on its estimate (the time per unit of work its stretch took, measured;
+/// empty: 1).
 SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j,
                                Index nbonds, const int* bond_i, const int* bond_j, int stretches,
                                const std::vector<double>& cost = {});
@@ -134,7 +138,7 @@ class Simulation {
   std::vector<Geometry> geometries;
   Settings settings;
   /// Whether a step on the host takes the pairs, bonds and the final pass in one sweep over
-  /// the particles, a stretch of them a thread (kernels::sweep_step, bitwise the three
+  /// the particles, a stretch of them a thread (kernels::sweep_steps, bitwise the three
   /// passes' results); false: the three passes (the tests compare the two).
   bool sweep = true;
   /// The sweep's stretches: 0, one a thread (the tests ask for others; the results are the
@@ -155,6 +159,15 @@ class Simulation {
   /// (one pass over the particles instead of two, results bitwise the same). time(),
   /// geometry_force(), the bonds and the pair counts stay valid.
   void step(bool read_after = true);
+  /// Advance n time steps, as n calls of step(false) and a last one of step(read_after),
+  /// with the results bitwise theirs. Where the sweep takes the steps, up to
+  /// kSweepSteps of them run in one go (kernels::sweep_steps: one parallel region, one
+  /// synchronisation a step), the checks between steps (neighbour lists, geometry motion,
+  /// broken bonds, numerical failure) made by one thread in between; a step after which
+  /// the lists must be built again ends the go, and the next one builds them.
+  void advance(std::int64_t n, bool read_after = true);
+  /// The most steps advance() takes in one go (the sweep's split is refitted between them).
+  static constexpr std::int64_t kSweepSteps = 256;
   /// True after step(false): the particles are already half a step further (kicked, drifted).
   bool state_ahead() const { return ahead_; }
   /// Rayleigh and bond time-step bounds of the current content.
@@ -207,7 +220,11 @@ class Simulation {
   void sum_geometry_forces();
   void build_geometry_candidates();
   kernels::GeomDesc geometry_desc(int g) const;   ///< geometry g as the kernels see it at time_
-  double geometry_moved() const;
+  double geometry_moved(double t) const;   ///< the geometries' largest displacement at time t since the last build
+  /// Up to n steps of advance(): those of one go, or one step off the sweep; returns how many.
+  std::int64_t advance_some(std::int64_t n, bool read_after);
+  /// Throws the NumericalError of the step just taken (a particle went wrong in it).
+  [[noreturn]] void numerical_failure();
   kernels::GeomView geom_view();
   kernels::PairView pair_view();
   kernels::IncidenceView incidence_view();
@@ -236,10 +253,10 @@ class Simulation {
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
   /// kernels::SweepPlan's arrays, planned for sweep_threads_ stretches (one a thread)
   struct SweepArrays {
-    Array<Index> pair_end, bond_end, stretch_at, stretch_pair, stretch_bond, deferred_blocks;
+    Array<Index> pair_end, bond_end, stretch_at, stretch_pair, stretch_bond, inner_pair, inner_bond, deferred_blocks;
     Array<unsigned char> deferred;
     Array<int> broke;
-    Array<double> seconds;
+    Array<double> value, seconds;
   } sweep_;
   int sweep_threads_ = 0;
   /// The stretches' balance: per block, the factor on its work estimate (the measured time

@@ -24,7 +24,7 @@
 // block of capsules (finish_block with HertzMindlinLaw).
 extern "C" int culm_avx512_bonds_v2(const void* p, const void* b, double dt, const void* opt, void* bal);
 extern "C" void culm_avx512_capsule_pairs_hm(const void* p, const void* c, const void* tab, double dt, void* bal);
-// the same on the pairs or bonds [m0, m1) rounded to whole batches of 8 (sweep_step), in
+// the same on the pairs or bonds [m0, m1) rounded to whole batches of 8 (sweep_steps), in
 // the calling thread
 extern "C" int culm_avx512_bond_range_v2(const void* p, const void* b, double dt, const void* opt, long m0, long m1);
 extern "C" void culm_avx512_capsule_pair_range_hm(const void* p, const void* c, const void* tab, double dt, long m0,
@@ -1229,7 +1229,7 @@ constexpr Index kStretchAlign = 8;
 constexpr Index kSweepChunk = 1024;
 static_assert(kStretchAlign % math::kLanes == 0, "a stretch's ranges hold whole batches of the build's width");
 
-/// sweep_step's plan (culm::build_sweep_plan). Per sensor block: the pairs [0,
+/// sweep_steps' plan (culm::build_sweep_plan). Per sensor block: the pairs [0,
 /// pair_end(blk)) and bonds [0, bond_end(blk)) cover every pair and bond that involves a
 /// particle of blocks 0..blk, and no pair or bond after them involves a particle before the
 /// block's end. The particles are cut into stretches, one a thread: stretch s sweeps the
@@ -1242,30 +1242,43 @@ struct SweepPlan {
   Span<Index> pair_end;   ///< per sensor block: pair_off at the block's end (rows of first particles before it)
   Span<Index> bond_end;   ///< per sensor block: 1 + the last bond whose lower-numbered particle lies before its end
   Span<Index> stretch_at, stretch_pair, stretch_bond;   ///< stretches + 1 boundaries each (particles, pairs, bonds)
+  /// per stretch: its inner pairs [inner_pair(2s), inner_pair(2s + 1)) and bonds likewise
+  /// (multiples of kStretchAlign within its ranges), which involve no deferred particle;
+  /// the rest of its ranges, before and after them, holds every one that does
+  Span<Index> inner_pair, inner_bond;
   Span<unsigned char> deferred;   ///< per sensor block: 1 = finished after the stretches
   Span<Index> deferred_blocks;    ///< the deferred blocks, in order
-  Span<int> broke;                ///< per stretch: whether a bond broke (scratch)
-  Span<double> seconds;           ///< per stretch: the time its thread took in the last step (with 2 or more)
+  Span<int> broke;                ///< per stretch: whether a bond broke in the step (scratch)
+  Span<double> value;             ///< per stretch: finish_step's value for its blocks in the step (scratch)
+  Span<double> seconds;           ///< per stretch: its thread's time in the last call, waits left out (with 2 or more)
   Index stretches() const { return stretch_at.n - 1; }
 };
 
-/// Steps 3 to 7 in one pass over the sensor blocks, a stretch of them per thread, a chunk
-/// of blocks at a time: the pairs and bonds of the stretch that the chunk's particles still
-/// wait for (plan), then finish_step's work on each of its blocks that is not deferred;
-/// after every stretch, the deferred blocks. Each
-/// pair, bond and particle gets exactly the arithmetic of compute_pair_contacts,
-/// compute_bonds and finish_step one after another, in the same order, so the results are
-/// bitwise theirs whatever the stretches (tests/test_determinism.cpp); a pair or bond is
-/// computed before any of its particles moves on, while the loads it wrote are still in
-/// the cache. What the three passes read and write twice from memory (the particles'
-/// state and the loads, 1 MB for tube12x100, about the L2) is read once, and a step is one
-/// parallel region with one barrier instead of three loops. Host execution spaces only (the kernels are
-/// called on the arrays directly). Returns finish_step's value; broke: whether a bond broke.
-template <class Law, class BondLaw, int W = math::kLanes>
-double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab, const BondView& b, BondOptions opt,
-                  const IncidenceView& inc, const GeomView& gv, Vec3 gravity, double dt, Scheme scheme,
-                  double vmax, Finish mode, Span<Vec3> tip_ref, Span<Index> bad, const SweepPlan& plan,
-                  bool& broke) {
+/// Steps 3 to 7 of up to `steps` steps in one pass over the sensor blocks each, a stretch
+/// of them a thread (backend::team_steps: one parallel region for all the steps, one
+/// synchronisation a step). In a step each stretch first computes its outer pairs and bonds
+/// (those outside its inner ranges, among them all that involve a deferred particle), then
+/// its inner pairs and bonds, a chunk of blocks at a time (the pairs and bonds the chunk's
+/// particles still wait for, then finish_step's work on each of its blocks that is not
+/// deferred); then the deferred blocks are dealt to the threads as they come (all the outer
+/// work is done by then, bar a late thread's). Each pair, bond and particle gets exactly the
+/// arithmetic of compute_pair_contacts, compute_bonds and finish_step one after another, so
+/// the results are bitwise theirs whatever the stretches (tests/test_determinism.cpp): a
+/// pair or bond reads its particles before they move on (a stretch's inner ones before its
+/// own blocks, the deferred ones before the deferred blocks), and a particle is finished
+/// after every pair and bond that loads it. What the three passes read and write twice from
+/// memory (the particles' state and the loads, 1 MB for tube12x100, about the L2) is read
+/// once, a pair's or bond's loads are summed while still in the cache, and the threads wait
+/// for each other once a step, at its end. Every step but the last takes
+/// Finish::KickStart, the last `last`. After each step, one thread calls after(m, broke)
+/// alone (m: finish_step's value for the step, broke: whether a bond broke in it); the steps
+/// go on while it returns true. Returns the steps taken. Host execution spaces only (the
+/// kernels are called on the arrays directly).
+template <class Law, class BondLaw, int W = math::kLanes, class After>
+Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab, const BondView& b, BondOptions opt,
+                  const IncidenceView& inc, const GeomView& gv, Vec3 gravity, double dt, Scheme scheme, double vmax,
+                  Span<Vec3> tip_ref, Span<Index> bad, const SweepPlan& plan, Index steps, Finish last,
+                  const After& after) {
   const double vmax2 = vmax * vmax;
   // The three kernels' closures hold copies of the views (by value), which nothing writes
   // while the stretches run. Captured by reference, every thread read them through
@@ -1276,6 +1289,7 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
   // the table view's size). Copies: settle-fall at 2 threads 0.955 of the time, tube12x100
   // 0.983 (alternating).
   const auto pairs = [=](Index m0, Index m1) {
+    if (m1 <= m0) return;
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
@@ -1294,6 +1308,7 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
     else pair_range<Law, W, false>(p, c, tab, dt, m0, m1);
   };
   const auto bonds = [=](Index m0, Index m1) -> int {
+    if (m1 <= m0) return 0;
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
@@ -1307,13 +1322,15 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     return bond_range<BondLaw, W>(p, b, dt, opt, m0, m1);
   };
-  const FinishArgs fa{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, bad};
-  const auto finish = [=](Index blk, double& m) {
+  // the final pass's arguments for the steps before the last and for the last
+  const FinishArgs fa_on{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, Finish::KickStart, tip_ref, bad};
+  const FinishArgs fa_last{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, last, tip_ref, bad};
+  const auto finish = [](const FinishArgs& fa, Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
 #if CULM_HAVE_AVX512_OBJECT
       if constexpr (std::is_same_v<Law, HertzMindlinLaw>)
-        if (c.capsules && math::takes_avx512()) {   // as finish_step
+        if (fa.c.capsules && math::takes_avx512()) {   // as finish_step
           culm_avx512_finish_block_hm(&fa, blk, &m);
           return;
         }
@@ -1331,47 +1348,72 @@ double sweep_step(const ParticleView& p, const PairView& c, const TableView& tab
 #endif
     finish_block<Law, W>(fa, blk, m);
   };
-  // stretch s, in the calling thread: its blocks in order, each after the stretch's pairs
-  // and bonds it waits for; the rest of the stretch's ranges at the end
-  const auto stretch = [&](Index s, double& m) {
-    const double t0 = plan.stretches() > 1 ? backend::wall_seconds() : 0.0;
-    const Index p0 = plan.stretch_pair(s), p1 = plan.stretch_pair(s + 1);
-    const Index b0 = plan.stretch_bond(s), b1 = plan.stretch_bond(s + 1);
+  const Index ns = plan.stretches();
+  const bool timed = ns > 1;
+  if (timed)
+    for (Index s = 0; s < ns; ++s) plan.seconds(s) = 0;
+  const auto outer = [&](int s, Index n) {
+    const double t0 = timed ? backend::wall_seconds() : 0.0;
+    (void)n;
+    int brk = bonds(plan.stretch_bond(s), plan.inner_bond(2 * s));
+    brk |= bonds(plan.inner_bond(2 * s + 1), plan.stretch_bond(s + 1));
+    pairs(plan.stretch_pair(s), plan.inner_pair(2 * s));
+    pairs(plan.inner_pair(2 * s + 1), plan.stretch_pair(s + 1));
+    plan.broke(s) = brk;
+    if (timed) plan.seconds(s) += backend::wall_seconds() - t0;
+  };
+  // a deferred block: its value joins the step's (a max: exact in any order)
+  std::atomic<double> m_deferred_at{0.0};
+  const auto deferred = [&](Index e, Index n) {
+    const FinishArgs& fa = n + 1 == steps ? fa_last : fa_on;
+    double m = 0;
+    finish(fa, plan.deferred_blocks(e), m);
+    for (double seen = m_deferred_at.load(std::memory_order_relaxed);
+         m > seen && !m_deferred_at.compare_exchange_weak(seen, m, std::memory_order_relaxed);)
+      ;
+  };
+  // stretch s's inner ranges and blocks, in order: each chunk of blocks after the inner
+  // pairs and bonds it waits for
+  const auto inner = [&](int s, Index n) {
+    const double t0 = timed ? backend::wall_seconds() : 0.0;
+    const FinishArgs& fa = n + 1 == steps ? fa_last : fa_on;
+    const Index p0 = plan.inner_pair(2 * s), p1 = plan.inner_pair(2 * s + 1);
+    const Index b0 = plan.inner_bond(2 * s), b1 = plan.inner_bond(2 * s + 1);
     Index pdone = p0, bdone = b0;
     int brk = 0;
+    double m = 0;
     const Index blk_end = (plan.stretch_at(s + 1) + kSensorBlock - 1) / kSensorBlock;
     // a chunk of blocks at a time: its pairs and bonds, then its blocks' final passes (each
     // kernel's code stays in the instruction cache for kSweepChunk elements or more)
     for (Index blk = plan.stretch_at(s) / kSensorBlock; blk < blk_end;) {
-      Index last = blk;
-      while (last + 1 < blk_end && plan.pair_end(last) + plan.bond_end(last) - pdone - bdone < kSweepChunk) ++last;
-      const Index pe = std::min(std::max(plan.pair_end(last), p0), p1);
-      const Index be = std::min(std::max(plan.bond_end(last), b0), b1);
+      Index last_blk = blk;
+      while (last_blk + 1 < blk_end &&
+             plan.pair_end(last_blk) + plan.bond_end(last_blk) - pdone - bdone < kSweepChunk)
+        ++last_blk;
+      const Index pe = std::min(std::max(plan.pair_end(last_blk), p0), p1);
+      const Index be = std::min(std::max(plan.bond_end(last_blk), b0), b1);
       if (pe > pdone) { pairs(pdone, pe); pdone = pe; }
       if (be > bdone) { brk |= bonds(bdone, be); bdone = be; }
-      for (; blk <= last; ++blk)
-        if (!plan.deferred(blk)) finish(blk, m);
+      for (; blk <= last_blk; ++blk)
+        if (!plan.deferred(blk)) finish(fa, blk, m);
     }
-    if (p1 > pdone) pairs(pdone, p1);
-    if (b1 > bdone) brk |= bonds(bdone, b1);
-    plan.broke(s) = brk;
-    if (plan.stretches() > 1) plan.seconds(s) = backend::wall_seconds() - t0;
+    pairs(pdone, p1);
+    brk |= bonds(bdone, b1);
+    plan.broke(s) |= brk;
+    plan.value(s) = m;
+    if (timed) plan.seconds(s) += backend::wall_seconds() - t0;
   };
-  const Index ns = plan.stretches();
-  double m = 0;
-  if (ns == 1) {
-    stretch(0, m);
-  } else {
-    // the stretches, then the deferred blocks: one team, one barrier between
-    backend::parallel_max_then(
-        "culm::sweep", ns, [&](Index s, double& acc) { stretch(s, acc); }, plan.deferred_blocks.n,
-        [&](Index e, double& acc) { finish(plan.deferred_blocks(e), acc); }, backend::Max<double>(m));
-    m = std::max(m, 0.0);
-  }
-  int brk = 0;
-  for (Index s = 0; s < ns; ++s) brk |= plan.broke(s);
-  broke = brk != 0;
-  return m;
+  const auto go = [&](Index n) {
+    (void)n;
+    double m = m_deferred_at.exchange(0.0, std::memory_order_relaxed);
+    int brk = 0;
+    for (Index s = 0; s < ns; ++s) {
+      m = std::max(m, plan.value(s));
+      brk |= plan.broke(s);
+    }
+    return after(m, brk != 0);
+  };
+  return backend::team_steps(static_cast<int>(ns), steps, outer, inner, plan.deferred_blocks.n, deferred, go);
 }
 
 }  // namespace culm::kernels

@@ -3,6 +3,7 @@
 // and every split covers each item exactly once.
 #include <catch2/catch.hpp>
 
+#include <atomic>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -107,47 +108,75 @@ TEST_CASE("parallel_for and parallel_reduce with a Balance visit each index exac
   if (culm::backend::concurrency() >= 2 && std::string(culm::backend::name()) == "openmp") CHECK(b.threads() >= 2);
 }
 
-TEST_CASE("parallel_max_then: each item of both loops once, the second loop after all of the first, the largest "
-          "value of both",
+TEST_CASE("team_steps: each part's first and second once a step, each mid item once after every first of its "
+          "step, go after all of the step and before any of the next, and a step's go returning false the last step",
           "[backend]") {
-  // The sweep's stretches, then its deferred blocks: dealt to whichever thread asks, so an
-  // item of the second loop of uneven cost may run on any thread, but only after the barrier.
-  const Index n1 = 20000, n2 = 37;
-  std::vector<int> first(static_cast<std::size_t>(n1), 0), second(static_cast<std::size_t>(n2), 0);
-  std::vector<Index> seen(static_cast<std::size_t>(n2), -1);
-  int* f = first.data();
-  int* s = second.data();
-  Index* sn = seen.data();
-  for (int run = 0; run < 20; ++run) {
-    double mx = -1;
-    culm::backend::parallel_max_then(
-        "test::max_then", n1,
-        [=](Index i, double& m) {
-          // the upper half costs more: the thread with the lower half reaches the barrier first
-          double w = 0;
-          for (Index k = 0; k < (i >= n1 / 2 ? 200 : 0); ++k) w += std::sqrt(static_cast<double>(k + i));
-          f[i] += 1 + (w < 0 ? 1 : 0);
-          m = std::max(m, static_cast<double>(i));
-        },
-        n2,
-        [=](Index e, double& m) {
-          // count the first loop's finished items: all of them, whichever thread ran them
-          Index done = 0;
-          for (Index i = 0; i < n1; ++i) done += f[i] == run + 1;
-          sn[e] = done;
-          s[e] += 1;
-          double w = 0;
-          for (Index k = 0; k < (e % 5) * 2000; ++k) w += std::sqrt(static_cast<double>(k));  // uneven items
-          m = std::max(m, n1 + static_cast<double>(e) + (w < 0 ? 1 : 0));
-        },
-        culm::backend::Max<double>(mx));
-    CHECK(mx == static_cast<double>(n1 + n2 - 1));
-    Index late = 0;
-    for (Index e = 0; e < n2; ++e) late += seen[e] != n1;
-    CHECK(late == 0);
-  }
-  Index wrong = 0;
-  for (Index i = 0; i < n1; ++i) wrong += first[i] != 20;
-  for (Index e = 0; e < n2; ++e) wrong += second[e] != 20;
-  CHECK(wrong == 0);
+  // The sweep's steps: the stretches' outer elements (first) and inner ones (second), the
+  // deferred blocks (the mid items), the checks between steps (go). Counters are atomics: a
+  // check reads what other threads write, and must see it where team_steps orders it, not
+  // by chance.
+  constexpr Index kSteps = 200, kItems = 7;
+  for (int parts : {1, 2, 3, 5})
+    for (Index stop : {Index(-1), Index(150)}) {
+      std::vector<std::atomic<int>> first(static_cast<std::size_t>(parts * kSteps)), second(first.size());
+      std::vector<std::atomic<int>> mid(static_cast<std::size_t>(kItems * kSteps)), go(static_cast<std::size_t>(kSteps));
+      for (auto* v : {&first, &second, &mid, &go})
+        for (auto& x : *v) x.store(0);
+      std::atomic<int> wrong{0};
+      const auto at = [parts](int s, Index n) { return static_cast<std::size_t>(n * parts + s); };
+      const auto item = [](Index i, Index n) { return static_cast<std::size_t>(n * kItems + i); };
+      const auto busy = [](int k) {
+        double w = 0;
+        for (int i = 0; i < k; ++i) w += std::sqrt(static_cast<double>(i));
+        return w < 0;
+      };
+      const auto all_parts = [&](const std::vector<std::atomic<int>>& v, Index n) {
+        for (int s = 0; s < parts; ++s)
+          if (v[at(s, n)].load() != 1) return false;
+        return true;
+      };
+      const auto all_items = [&](Index n) {
+        for (Index i = 0; i < kItems; ++i)
+          if (mid[item(i, n)].load() != 1) return false;
+        return true;
+      };
+      const Index taken = culm::backend::team_steps(
+          parts, kSteps,
+          [&](int s, Index n) {
+            // the step before is done, its mid items and go included
+            if (n > 0 && (go[n - 1].load() != 1 || !all_parts(second, n - 1) || !all_items(n - 1))) ++wrong;
+            first[at(s, n)] += 1 + busy(s == 1 ? 3000 : 10);   // part 1's first is slow
+          },
+          [&](int s, Index n) {
+            if (first[at(s, n)].load() != 1 || (n > 0 && go[n - 1].load() != 1)) ++wrong;
+            second[at(s, n)] += 1 + busy(s == 0 ? 3000 : 10);   // part 0's second is slow
+          },
+          kItems,
+          [&](Index i, Index n) {
+            if (!all_parts(first, n) || mid[item(i, n)].load() != 0) ++wrong;
+            mid[item(i, n)] += 1 + busy(static_cast<int>(i) * 500);   // uneven items
+          },
+          [&](Index n) {
+            if (!all_parts(second, n) || !all_items(n)) ++wrong;
+            // nothing of the next step has begun
+            if (n + 1 < kSteps)
+              for (int s = 0; s < parts; ++s)
+                if (first[at(s, n + 1)].load() != 0) ++wrong;
+            go[n] += 1;
+            return n != stop;
+          });
+      INFO(parts << " part(s), " << (stop < 0 ? "no stop" : "go false after step 150"));
+      const Index want = stop < 0 ? kSteps : stop + 1;
+      CHECK(taken == want);
+      CHECK(wrong.load() == 0);
+      // each call once for the steps taken, none for the others
+      Index miscount = 0;
+      for (Index n = 0; n < kSteps; ++n) {
+        const int once = n < want ? 1 : 0;
+        miscount += go[n].load() != once;
+        for (Index i = 0; i < kItems; ++i) miscount += mid[item(i, n)].load() != once;
+        for (int s = 0; s < parts; ++s) miscount += (first[at(s, n)].load() != once) + (second[at(s, n)].load() != once);
+      }
+      CHECK(miscount == 0);
+    }
 }

@@ -55,8 +55,10 @@ void check_same_particles(const State& a, const State& b) {
 /// read_every > 1: only every read_every-th step (and the last) is declared read, the others
 /// fuse the next step's start into their last pass (Simulation::step(false)). bonded: bonds
 /// between all neighbours within the creation rule (weak: some break). sweep: whether a
-/// one-thread step may take sweep_step (Simulation::sweep).
-State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0) {
+/// one-thread step may take the sweep (Simulation::sweep). advance: the steps between reads
+/// in one Simulation::advance call each (the sweep takes them in goes of several steps).
+State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0,
+             bool advance = false) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
   const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
@@ -93,7 +95,13 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false, bo
   State s;
   s.bonds = sim.bonds.size();
   for (int i = 1; i <= steps; ++i) {
-    sim.step(i % read_every == 0 || i == steps);
+    if (advance) {
+      const int to = std::min(steps, (i + read_every - 1) / read_every * read_every);
+      sim.advance(to - i + 1, true);
+      i = to;
+    } else {
+      sim.step(i % read_every == 0 || i == steps);
+    }
     s.touching = std::max(s.touching, sim.touching_pairs());
   }
   if (bonded) {
@@ -184,14 +192,15 @@ TEST_CASE("a step that fuses the next step's start into its last pass (step(fals
   }
 }
 
-TEST_CASE("max_speed stops a fused step (step(false)) at the same step as a plain one: at 10.25 g dt, step 11 (the "
-          "speed after the kick, g dt s, not half a step on), for spheres and capsules",
+TEST_CASE("max_speed stops a fused step (step(false)) and advance(20) at the same step as a plain one: at 10.25 g "
+          "dt, step 11 (the speed after the kick, g dt s, not half a step on), for spheres and capsules",
           "[determinism]") {
   // A fused step's kick leaves its angular velocities to the next step's start, and checks
   // after it; the speed checked is still the one after the kick, not the one half a step on.
   const double dt = 1e-6, g = 9.81;
   for (bool capsules : {false, true})
-    for (bool read_after : {true, false}) {
+    for (int how : {0, 1, 2}) {   // plain steps, fused steps, one advance() call
+      const bool read_after = how == 0;
       Simulation sim;
       T::setup_tables(sim, {T::internode()}, T::coefficients(0.5, 0.3, 0.0));
       for (int k = 0; k < 9; ++k) {
@@ -205,19 +214,23 @@ TEST_CASE("max_speed stops a fused step (step(false)) at the same step as a plai
       sim.initialize();
       std::int64_t stopped = 0;
       try {
-        for (int s = 1; s <= 20; ++s) sim.step(read_after);
+        if (how == 2) sim.advance(20);
+        else
+          for (int s = 1; s <= 20; ++s) sim.step(read_after);
       } catch (const NumericalError&) {
         stopped = sim.step_count();
       }
-      INFO((capsules ? "spheres and capsules" : "spheres") << (read_after ? ", plain steps" : ", fused steps"));
+      INFO((capsules ? "spheres and capsules" : "spheres")
+           << (how == 0 ? ", plain steps" : how == 1 ? ", fused steps" : ", one advance(20)"));
       CHECK(stopped == 11);
     }
 }
 
-// kernels::sweep_step: the pairs, the bonds and the final pass run as one sweep over the
+// kernels::sweep_steps: the pairs, the bonds and the final pass run as one sweep over the
 // sensor blocks (each block after the pairs and bonds its particles wait for), a stretch of
-// blocks a thread, the blocks that another stretch's pairs or bonds involve after all
-// stretches. Each element gets the three passes' arithmetic in their order, so the state,
+// blocks a thread, the blocks that another stretch's pairs or bonds involve after every
+// stretch's pairs and bonds that involve them, and several steps in one go where the
+// caller takes them in one advance() call. Each element gets the three passes' arithmetic in their order, so the state,
 // the bonds' loads and the wall forces are bitwise those of the three passes, whatever the
 // stretches (1, 2, 5, 13 of the 2520 elements' 40 blocks), on 1 and 2 threads, and on every
 // dispatch path (lanes 1 to 8, the AVX-512 object's bonds and capsule pairs).
@@ -247,14 +260,20 @@ TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gi
       CHECK(ref.rebuilds >= 2);
       if (!bonded) CHECK(ref.touching > 100);
       if (bonded) CHECK(ref.broken > 10);
-      // {threads, stretches, read every}: one stretch, one a thread, more than threads (on
-      // 1 and on 2), with the fused start
-      const int combos[4][3] = {{1, 1, 1}, {2, 2, 7}, {2, 13, 1}, {1, 5, 7}};
+      // {threads, stretches, read every, advance}: one stretch, one a thread, more than
+      // threads (on 1 and on 2), with the fused start; and the steps between reads in one
+      // advance() call (goes of many steps, ended by the lists' builds, broken bonds and
+      // reads)
+      const int combos[8][4] = {{1, 1, 1, 0}, {2, 2, 7, 0}, {2, 13, 1, 0}, {1, 5, 7, 0},
+                                {1, 1, 1000, 1}, {2, 2, 7, 1}, {2, 2, 1000, 1}, {2, 13, 40, 1}};
       for (const auto& combo : combos) {
         const int threads = combo[0], stretches = combo[1], read_every = combo[2];
-        const State a = settle(threads, steps, read_every, bonded, true, stretches);
+        const bool advance = combo[3] != 0;
+        const State a = settle(threads, steps, read_every, bonded, true, stretches, advance);
         INFO((bonded ? "bonded" : "unbonded") << ", " << threads << " thread(s), " << stretches
-             << " stretch(es), read every " << read_every << " steps, lanes " << math::dispatch_lanes());
+             << " stretch(es), read every " << read_every << " steps" << (advance ? " in one advance()" : "")
+             << ", lanes " << math::dispatch_lanes());
+        CHECK(a.rebuilds == ref.rebuilds);
         // the sweep ran, the passes did not
         CHECK(a.sweep_s > 0);
         CHECK(a.passes_s == 0);
@@ -264,8 +283,9 @@ TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gi
         check_same_particles(a, ref);
       }
     });
-    std::printf("[sweep] %s bed, %d steps: the sweep (1, 2, 5, 13 stretches on 1 or 2 threads) and the three passes "
-                "bitwise equal on paths %s, and each path's state the first path's\n", bonded ? "bonded" : "unbonded", steps, paths.c_str());
+    std::printf("[sweep] %s bed, %d steps: the sweep (1, 2, 5, 13 stretches on 1 or 2 threads, a step or goes of "
+                "steps a call) and the three passes bitwise equal on paths %s, and each path's state the first "
+                "path's\n", bonded ? "bonded" : "unbonded", steps, paths.c_str());
   }
 }
 
@@ -345,6 +365,59 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
     if (want[blk]) listed.push_back(blk);
   CHECK(h.deferred_blocks == listed);
   CHECK(!listed.empty());
+  // each stretch's inner pairs and bonds: within its ranges, ends at multiples of 8 (or at
+  // the range's end), none involving a deferred particle, and the longest such run
+  const auto check_inner = [&](const SweepPlanHost& plan, const std::vector<int>& b_i, const std::vector<int>& b_j) {
+    const Index ns = static_cast<Index>(plan.stretch_at.size()) - 1;
+    REQUIRE(plan.inner_pair.size() == static_cast<std::size_t>(2 * ns));
+    REQUIRE(plan.inner_bond.size() == static_cast<std::size_t>(2 * ns));
+    const auto deferred_particle = [&](Index k) { return plan.deferred[k / S] != 0; };
+    const auto pair_touches = [&](Index e) { return deferred_particle(e / 2) || deferred_particle(pair_j[e]); };
+    const auto bond_touches = [&](Index m) { return deferred_particle(b_i[m]) || deferred_particle(b_j[m]); };
+    Index inner = 0;
+    const auto check_run = [&](Index r0, Index r1, Index b, Index e, const auto& touches) {
+      CHECK(r0 <= b);
+      CHECK(b <= e);
+      CHECK(e <= r1);
+      CHECK((b % 8 == 0 || b == e));
+      CHECK((e % 8 == 0 || e == r1 || b == e));
+      for (Index k = b; k < e; ++k) CHECK(!touches(k));
+      // the longest run: every aligned window of the range without a touching element
+      Index longest = 0;
+      for (Index x = r0; x < r1; x += 8)
+        for (Index y = x;;) {
+          const Index z = std::min(r1, y + 8);
+          bool clear = true;
+          for (Index k = y; k < z; ++k) clear = clear && !touches(k);
+          if (!clear) break;
+          y = z;
+          longest = std::max(longest, y - x);
+          if (y == r1) break;
+        }
+      CHECK(e - b == longest);
+      inner += e - b;
+    };
+    for (Index t = 0; t < ns; ++t) {
+      INFO("stretch " << t << " of " << ns);
+      check_run(plan.stretch_pair[t], plan.stretch_pair[t + 1], plan.inner_pair[2 * t], plan.inner_pair[2 * t + 1],
+                pair_touches);
+      check_run(plan.stretch_bond[t], plan.stretch_bond[t + 1], plan.inner_bond[2 * t], plan.inner_bond[2 * t + 1],
+                bond_touches);
+    }
+    return inner;
+  };
+  // three stretches of three blocks: every block deferred, nothing inner
+  CHECK(want == std::vector<unsigned char>{1, 1, 1});
+  CHECK(check_inner(h, bi2, bj2) == 0);
+  // two, pairs only: the cut's block deferred, most pairs of the others inner
+  const SweepPlanHost two = build_sweep_plan(n, pair_off, pair_j, 0, nullptr, nullptr, 2);
+  INFO("cut at " << two.stretch_at[1]);
+  CHECK(std::count(two.deferred.begin(), two.deferred.end(), 1) == 1);
+  CHECK(check_inner(two, {}, {}) > n);
+  // one stretch: nothing deferred, its whole ranges inner
+  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 1);
+  CHECK(h.inner_pair == std::vector<Index>{0, 2 * n});
+  CHECK(h.inner_bond == std::vector<Index>{0, 3});
   h = build_sweep_plan(n, pair_off, pair_j, 0, nullptr, nullptr, 8);   // more stretches than blocks: one a block
   CHECK(h.bond_end == std::vector<Index>{0, 0, 0});
   CHECK(h.stretch_at.size() == 4);
