@@ -826,6 +826,12 @@ void Simulation::advance(std::int64_t n, bool read_after) {
   while (n > 0) n -= advance_some(n, read_after);
 }
 
+bool Simulation::build_forced(double moved) const {
+  return rebuild_due_ || moved + norm(ref_shift_) > 0.5 * skin_;
+}
+
+bool Simulation::lists_stretched(double maxd2) const { return maxd2 > 0.25 * skin_ * skin_; }
+
 std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
   if (!initialized_) initialize();
   PhaseClock clock;
@@ -842,8 +848,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
   // the geometry candidates hold while the particles' displacement (at most a half skin
   // from the references, plus their shift) and the geometries' add up to a skin
   const double moved = G > 0 ? geometry_moved(time_) : 0.0;
-  if (rebuild_due_ || moved + norm(ref_shift_) > 0.5 * skin_ ||
-      (maxd2 > 0.25 * skin_ * skin_ && !(shift_lists && shift_references(moved))))
+  if (build_forced(moved) || (lists_stretched(maxd2) && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();
   upload_geometry();
   phase_.neighbours += clock.lap();
@@ -878,7 +883,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
       if (taken == steps) return false;
       const double t = time_ + dt_;
       const double moved_then = G > 0 ? geometry_moved(t) : 0.0;
-      if (rebuild_due_ || moved_then + norm(ref_shift_) > 0.5 * skin_ || fin > 0.25 * skin_ * skin_) return false;
+      if (build_forced(moved_then) || lists_stretched(fin)) return false;
       ahead_ = false;
       time_ = t;
       ++steps_;

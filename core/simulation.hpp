@@ -223,6 +223,13 @@ class Simulation {
   double geometry_moved(double t) const;   ///< the geometries' largest displacement at time t since the last build
   /// Up to n steps of advance(): those of one go, or one step off the sweep; returns how many.
   std::int64_t advance_some(std::int64_t n, bool read_after);
+  /// Whether the next step's start builds the lists whatever the particles did: a bond broke
+  /// (rebuild_due_), or the geometries' displacement `moved` and the references' shift
+  /// leave the geometry candidates no room.
+  bool build_forced(double moved) const;
+  /// Whether a reference point moved more than a half skin (maxd2: the largest squared
+  /// displacement): the next step's start shifts the references or builds the lists.
+  bool lists_stretched(double maxd2) const;
   /// Throws the NumericalError of the step just taken (a particle went wrong in it).
   [[noreturn]] void numerical_failure();
   kernels::GeomView geom_view();

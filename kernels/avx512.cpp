@@ -16,7 +16,7 @@
 /// shares a name with the rest. The five entries below are its only external names (the
 /// test avx512_object_symbols lists the object's symbols and fails on any other): the two
 /// kernels over all bonds or pairs, over a range of them in the calling thread
-/// (sweep_step), and the final pass over one block of particles.
+/// (sweep_steps), and the final pass over one block of particles.
 #if !(defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__))
 #error "kernels/avx512.cpp is compiled with -mavx2 -mavx512f -mavx512vl -mavx512dq"
 #endif

@@ -1325,6 +1325,7 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
   // the final pass's arguments for the steps before the last and for the last
   const FinishArgs fa_on{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, Finish::KickStart, tip_ref, bad};
   const FinishArgs fa_last{p, c, b, inc, gv, tab, gravity, dt, scheme, vmax2, last, tip_ref, bad};
+  const auto args_of = [&](Index n) -> const FinishArgs& { return n + 1 == steps ? fa_last : fa_on; };
   const auto finish = [](const FinishArgs& fa, Index blk, double& m) {
 #if CULM_HAVE_WIDE_DISPATCH
     if (math::takes_dispatched_copy<W>()) {
@@ -1352,9 +1353,8 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
   const bool timed = ns > 1;
   if (timed)
     for (Index s = 0; s < ns; ++s) plan.seconds(s) = 0;
-  const auto outer = [&](int s, Index n) {
+  const auto outer = [&](int s, Index /*n*/) {
     const double t0 = timed ? backend::wall_seconds() : 0.0;
-    (void)n;
     int brk = bonds(plan.stretch_bond(s), plan.inner_bond(2 * s));
     brk |= bonds(plan.inner_bond(2 * s + 1), plan.stretch_bond(s + 1));
     pairs(plan.stretch_pair(s), plan.inner_pair(2 * s));
@@ -1365,7 +1365,7 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
   // a deferred block: its value joins the step's (a max: exact in any order)
   std::atomic<double> m_deferred_at{0.0};
   const auto deferred = [&](Index e, Index n) {
-    const FinishArgs& fa = n + 1 == steps ? fa_last : fa_on;
+    const FinishArgs& fa = args_of(n);
     double m = 0;
     finish(fa, plan.deferred_blocks(e), m);
     for (double seen = m_deferred_at.load(std::memory_order_relaxed);
@@ -1376,7 +1376,7 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
   // pairs and bonds it waits for
   const auto inner = [&](int s, Index n) {
     const double t0 = timed ? backend::wall_seconds() : 0.0;
-    const FinishArgs& fa = n + 1 == steps ? fa_last : fa_on;
+    const FinishArgs& fa = args_of(n);
     const Index p0 = plan.inner_pair(2 * s), p1 = plan.inner_pair(2 * s + 1);
     const Index b0 = plan.inner_bond(2 * s), b1 = plan.inner_bond(2 * s + 1);
     Index pdone = p0, bdone = b0;
@@ -1403,8 +1403,7 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
     plan.value(s) = m;
     if (timed) plan.seconds(s) += backend::wall_seconds() - t0;
   };
-  const auto go = [&](Index n) {
-    (void)n;
+  const auto go = [&](Index /*n*/) {
     double m = m_deferred_at.exchange(0.0, std::memory_order_relaxed);
     int brk = 0;
     for (Index s = 0; s < ns; ++s) {

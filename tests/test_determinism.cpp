@@ -30,7 +30,7 @@ struct State {
   std::vector<double> bond_fn;
   std::vector<double> split_pairs, split_finish;   ///< the loops' split among threads at the end
   std::vector<Vec3> walls;   ///< the force on each wall at the last step
-  double sweep_s = 0, passes_s = 0;   ///< time in sweep_step and in the three passes (pairs, bonds, finish)
+  double sweep_s = 0, passes_s = 0;   ///< time in the sweep and in the three passes (pairs, bonds, finish)
 };
 
 bool bitwise_equal(const void* a, const void* b, std::size_t n) { return std::memcmp(a, b, n) == 0; }
