@@ -226,6 +226,49 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
     std::copy(b.begin(), b.end(), nbr.begin() + static_cast<std::ptrdiff_t>(o[c * kChunk]));
   }
 }
+/// Each candidate pair's slot in the pair arrays, for the rows off, nbr (find_candidates):
+/// with `partition` each sensor block's pairs (the rows of its first particles, a range the
+/// sweep's plan keeps whole) are stored those whose bodies touch now first, then the
+/// others, each part in row order; without, in row order. The capsule pair kernel computes
+/// a batch of pairs in full where one of its pairs touches (the law, the velocities, the
+/// stores): in the bending sample, whose rows alternate between a ring neighbour that
+/// touches and a neighbour in the next ring that does not, every batch held one; stored
+/// so, the batches of the pairs apart are decided on their distances alone until their
+/// pairs come close (a neighbour build puts them with those that touch). Every pair's
+/// arithmetic is the same in any slot and each particle sums its loads in row order
+/// (build_load_list), so results do not depend on the slots. Beds of spheres keep the row
+/// order: their kernel compacts the touching pairs of each scan itself (pair_range).
+std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& off, const std::vector<int>& nbr,
+                            bool partition) {
+  const Index n = P.size(), np = static_cast<Index>(nbr.size());
+  if (np > static_cast<Index>(std::numeric_limits<int>::max()))
+    throw std::length_error("culm: " + std::to_string(np) + " candidate pairs are more than 32-bit slots hold");
+  std::vector<int> slot(static_cast<std::size_t>(np));
+  if (!partition) {
+    for (Index e = 0; e < np; ++e) slot[e] = static_cast<int>(e);
+    return slot;
+  }
+  std::vector<unsigned char> touch(static_cast<std::size_t>(np));
+  const auto segment = [&](Index k) { return kernels::capsule_segment(P.x[k], rotate(P.q[k], Vec3{0, 0, 1}), P.hl[k]); };
+  for (Index i = 0; i < n; ++i) {
+    if (off[i] == off[i + 1]) continue;
+    const kernels::Segment si = segment(i);
+    for (Index e = off[i]; e < off[i + 1]; ++e) {
+      const int j = nbr[e];
+      const kernels::Segment sj = segment(j);
+      touch[e] = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap > 0;
+    }
+  }
+  const Index S = kernels::kSensorBlock;
+  for (Index b0 = 0; b0 < n; b0 += S) {
+    const Index e0 = off[b0], e1 = off[std::min(n, b0 + S)];
+    Index next = e0;
+    for (int part = 1; part >= 0; --part)
+      for (Index e = e0; e < e1; ++e)
+        if (touch[e] == part) slot[e] = static_cast<int>(next++);
+  }
+  return slot;
+}
 }  // namespace
 
 void Simulation::rebuild_neighbours() {
@@ -259,32 +302,38 @@ void Simulation::rebuild_neighbours() {
   capsules_ = false;
   for (Index k = 0; k < n; ++k) capsules_ = capsules_ || particles.hl[k] > 0;
   const Index np = static_cast<Index>(nbr.size());
+  // each pair's slot in the pair arrays (pair_slot_): the rows' order, except that with
+  // capsules each sensor block's pairs are stored those that touch now first (pair_slots)
+  std::vector<int> slot = pair_slots(particles, off, nbr, capsules_);
 
   const int threads = backend::concurrency();
   // the rest in two parts that touch different members, side by side where there are
   // threads (host loops, on the OpenMP backend): the pairs and their carried-over history,
   // the axis end points and the geometry candidates; the load lists and the sweep's plan
   const auto pairs_part = [&]() {
-    // carry the tangential history over by pair identity (both rows sorted by j)
+    // carry the tangential history over by pair identity (both rows sorted by j; the old
+    // pair of row entry a in its slot pair_slot_[a], the new one of entry e in slot[e])
     std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
-    std::vector<int> vi(static_cast<std::size_t>(np));
-    if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); }
+    std::vector<int> vi(static_cast<std::size_t>(np)), vj(static_cast<std::size_t>(np));
+    if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); pair_slot_.to_host(); }
     const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
     for (Index i = 0; i < n; ++i) {
       Index a = have_old ? pair_off_[i] : 0;
       const Index ae = have_old ? pair_off_[i + 1] : 0;
       for (Index e = off[i]; e < off[i + 1]; ++e) {
-        vi[e] = static_cast<int>(i);
-        const int j = nbr[e];
-        while (a < ae && pj_[a] < j) ++a;
-        if (a < ae && pj_[a] == j) shear[e] = shear_[a];
+        const int j = nbr[e], se = slot[e];
+        vi[se] = static_cast<int>(i);
+        vj[se] = j;
+        while (a < ae && pj_[pair_slot_[a]] < j) ++a;
+        if (a < ae && pj_[pair_slot_[a]] == j) shear[se] = shear_[pair_slot_[a]];
       }
     }
     pairs_n_ = np;
     pi_.assign(vi);
-    pj_.assign(nbr);
+    pj_.assign(vj);
     shear_.assign(shear);
     pair_off_.assign(off);
+    pair_slot_.assign(slot);
     pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
     // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
     touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
@@ -303,10 +352,17 @@ void Simulation::rebuild_neighbours() {
     std::vector<Index> loff;
     std::vector<kernels::LoadEntry> load;
     const Index nb = bonds.size();
-    build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load);
+    build_load_list(n, off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr, nb > 0 ? &bonds.j[0] : nullptr, loff, load,
+                    slot.data());
     load_off_.assign(loff);
     load_.assign(load);
-    plan_sweep(off, nbr, threads);
+    std::vector<int> si(static_cast<std::size_t>(np)), sj(static_cast<std::size_t>(np));
+    for (Index i = 0; i < n; ++i)
+      for (Index e = off[i]; e < off[i + 1]; ++e) {
+        si[slot[e]] = static_cast<int>(i);
+        sj[slot[e]] = nbr[e];
+      }
+    plan_sweep(off, si, sj, threads);
   };
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
   if (threads > 1 && n >= backend::kParallelMin) {
@@ -371,7 +427,8 @@ bool Simulation::shift_references(double geometry_moved) {
   return true;
 }
 
-void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr, int threads) {
+void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& pair_i, const std::vector<int>& nbr,
+                            int threads) {
   sweep_threads_ = threads;
   const Index nb = bonds.size(), elements = particles.size() + static_cast<Index>(nbr.size()) + nb;
   // one stretch a thread where the work is worth a team (as the passes' loops decide,
@@ -397,7 +454,7 @@ void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int
              blk * kernels::kSensorBlock < sweep_cuts_[s + 1]; ++blk)
           sweep_cost_[blk] *= rate[s] / mean;
   }
-  const SweepPlanHost h = build_sweep_plan(particles.size(), off, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr,
+  const SweepPlanHost h = build_sweep_plan(particles.size(), off, pair_i, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr,
                                            nb > 0 ? &bonds.j[0] : nullptr, ns, sweep_cost_);
   sweep_work_ = h.stretch_work;
   sweep_cuts_ = h.stretch_at;
@@ -432,8 +489,9 @@ kernels::SweepPlan Simulation::sweep_plan() {
   }
   if (again) {
     pair_off_.to_host();
+    pi_.to_host();
     pj_.to_host();
-    plan_sweep(pair_off_.to_vector(), pj_.to_vector(), backend::concurrency());
+    plan_sweep(pair_off_.to_vector(), pi_.to_vector(), pj_.to_vector(), backend::concurrency());
   }
   kernels::SweepPlan s;
   s.pair_end = sweep_.pair_end.span();
@@ -508,9 +566,9 @@ kernels::GeomView Simulation::geom_view() {
   return gv;
 }
 
-SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j,
-                               Index nbonds, const int* bond_i, const int* bond_j, int stretches,
-                               const std::vector<double>& cost) {
+SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_i,
+                               const std::vector<int>& pair_j, Index nbonds, const int* bond_i, const int* bond_j,
+                               int stretches, const std::vector<double>& cost) {
   const Index S = kernels::kSensorBlock, nblk = (n + S - 1) / S, A = kernels::kStretchAlign;
   const Index np = static_cast<Index>(pair_j.size());
   SweepPlanHost h;
@@ -547,20 +605,15 @@ SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, cons
     if (ns == 1) return;
     for (Index s = 1; s < ns; ++s)
       if (h.stretch_at[s] % S != 0) h.deferred[h.stretch_at[s] / S] = 1;
-    Index row = 0;
     for (Index s = 0; s < ns; ++s) {
       // particle k is another stretch's when it lies outside [at0, at1)
       const Index at0 = h.stretch_at[s], at1 = h.stretch_at[s + 1];
       const auto mark = [&](Index k) {
         if (k < at0 || k >= at1) h.deferred[k / S] = 1;
       };
-      // the stretch's pairs row by row: each row once, then its partners
-      const Index e0 = h.stretch_pair[s], e1 = h.stretch_pair[s + 1];
-      for (Index e = e0; e < e1;) {
-        while (pair_off[row + 1] <= e) ++row;
-        mark(row);
-        const Index end = std::min(e1, pair_off[row + 1]);
-        for (; e < end; ++e) mark(pair_j[e]);
+      for (Index e = h.stretch_pair[s]; e < h.stretch_pair[s + 1]; ++e) {
+        mark(pair_i[e]);
+        mark(pair_j[e]);
       }
       for (Index m = h.stretch_bond[s]; m < h.stretch_bond[s + 1]; ++m) {
         mark(bond_i[m]);
@@ -623,11 +676,9 @@ SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, cons
     out.push_back(best_e);
   };
   const auto deferred_particle = [&](Index k) { return h.deferred[k / S] != 0; };
-  Index row = 0;
   for (Index s = 0; s < ns; ++s) {
     inner_run(h.stretch_pair[s], h.stretch_pair[s + 1], [&](Index e) {
-      while (pair_off[row + 1] <= e) ++row;
-      return deferred_particle(row) || deferred_particle(pair_j[e]);
+      return deferred_particle(pair_i[e]) || deferred_particle(pair_j[e]);
     }, h.inner_pair);
     inner_run(h.stretch_bond[s], h.stretch_bond[s + 1], [&](Index m) {
       return deferred_particle(bond_i[m]) || deferred_particle(bond_j[m]);
@@ -638,7 +689,7 @@ SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, cons
 
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
                      const int* bond_i, const int* bond_j, std::vector<Index>& off,
-                     std::vector<kernels::LoadEntry>& load) {
+                     std::vector<kernels::LoadEntry>& load, const int* pair_slot) {
   using kernels::load_entry;
   constexpr Index kBytes = static_cast<Index>(sizeof(Vec3));
   static_assert(sizeof(Vec3) % 8 == 0, "byte offsets are multiples of 8: half of one leaves two bits for the kind");
@@ -656,9 +707,11 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
   load.resize(static_cast<std::size_t>(off[n]));
   std::vector<Index> fill(off.begin(), off.end() - 1);
   // the kinds in gather order: each pass appends to every particle's entries
+  const auto at = [pair_slot](Index e) { return pair_slot ? static_cast<Index>(pair_slot[e]) : e; };
   for (Index i = 0; i < n; ++i)
-    for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e) load[fill[i]++] = load_entry(kBytes * e, kernels::kPairFirst);
-  for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = load_entry(kBytes * e, kernels::kPairSecond);
+    for (Index e = pair_off[i]; e < pair_off[i + 1]; ++e)
+      load[fill[i]++] = load_entry(kBytes * at(e), kernels::kPairFirst);
+  for (Index e = 0; e < np; ++e) load[fill[pair_j[e]]++] = load_entry(kBytes * at(e), kernels::kPairSecond);
   for (Index m = 0; m < nbonds; ++m) {
     load[fill[bond_i[m]]++] = load_entry(kBytes * m, kernels::kBondFirst);
     load[fill[bond_j[m]]++] = load_entry(kBytes * m, kernels::kBondSecond);
@@ -984,7 +1037,7 @@ double Simulation::kinetic_energy() {
 
 std::size_t Simulation::bytes() const {
   return particles.bytes() + bonds.bytes() + pi_.bytes() + pj_.bytes() + shear_.bytes() + pF_.bytes() +
-         pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + load_off_.bytes() +
+         pTi_.bytes() + pTj_.bytes() + touching_.bytes() + pair_off_.bytes() + pair_slot_.bytes() + load_off_.bytes() +
          load_.bytes() + x_ref_.bytes() + geo_off_.bytes() +
          geo_idx_.bytes() + geo_shear_.bytes() +
          geo_pf_.bytes() + bad_blk_.bytes() + sweep_.pair_end.bytes() + sweep_.bond_end.bytes() +
@@ -994,9 +1047,9 @@ std::size_t Simulation::bytes() const {
 }
 
 std::vector<std::pair<int, int>> Simulation::candidate_list() {
-  pi_.to_host(); pj_.to_host();
+  pi_.to_host(); pj_.to_host(); pair_slot_.to_host();
   std::vector<std::pair<int, int>> out;
-  for (Index e = 0; e < pairs_n_; ++e) out.emplace_back(pi_[e], pj_[e]);
+  for (Index e = 0; e < pairs_n_; ++e) out.emplace_back(pi_[pair_slot_[e]], pj_[pair_slot_[e]]);
   return out;
 }
 

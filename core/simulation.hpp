@@ -100,11 +100,13 @@ struct TimeStepInfo {
 
 /// Each particle's load entries in the order the gather sums them (kernels::IncidenceView):
 /// its pairs as first (row i of the half list: pair_off, n + 1 offsets), its pairs as
-/// second (pair_j: the second particle of each pair), both in pair order, then its bonds
-/// (bond_i, bond_j of nbonds bonds) in bond order. off: n + 1 offsets into load.
+/// second (pair_j: the second particle of each row entry), both in row order, then its
+/// bonds (bond_i, bond_j of nbonds bonds) in bond order. A pair entry points at the pair's
+/// slot in the pair arrays: pair_slot[e] for row entry e (null: e). off: n + 1 offsets
+/// into load.
 void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j, Index nbonds,
                      const int* bond_i, const int* bond_j, std::vector<Index>& off,
-                     std::vector<kernels::LoadEntry>& load);
+                     std::vector<kernels::LoadEntry>& load, const int* pair_slot = nullptr);
 
 /// sweep_steps' plan (kernels::SweepPlan) on the host, per sensor block of n particles.
 struct SweepPlanHost {
@@ -113,9 +115,10 @@ struct SweepPlanHost {
   std::vector<unsigned char> deferred;
   std::vector<double> stretch_work;   ///< the estimate of each stretch's work the cut balanced
 };
-/// The plan for `stretches` stretches (at most one per block) of the pairs (CSR rows
-/// pair_off of the first particles, pair_j the second ones) and bonds. Per block: the pairs
-/// up to pair_off at its end, the bonds up to 1 + the last bond whose lower-numbered
+/// The plan for `stretches` stretches (at most one per block) of the pairs and bonds: the
+/// pairs' rows of first particles pair_off (CSR), and each slot's first and second particle
+/// pair_i, pair_j (a block's pairs in the slots of its rows, in any order within them: the
+/// pair arrays' order, pair_slots). Per block: the pairs up to pair_off at its end, the bonds up to 1 + the last bond whose lower-numbered
 /// particle lies before its end (a running maximum: any bond order is planned right; bonds
 /// in the order of their first particle, as the contact search creates them, are computed
 /// a block at a time). The stretches cut the particles (between any two) by an estimate of
@@ -126,9 +129,9 @@ struct SweepPlanHost {
 /// of kernels::kStretchAlign) between those that involve a deferred particle. cost: per
 /// block, a factor on its estimate (the time per unit of work its stretch took, measured;
 /// empty: 1).
-SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_j,
-                               Index nbonds, const int* bond_i, const int* bond_j, int stretches,
-                               const std::vector<double>& cost = {});
+SweepPlanHost build_sweep_plan(Index n, const std::vector<Index>& pair_off, const std::vector<int>& pair_i,
+                               const std::vector<int>& pair_j, Index nbonds, const int* bond_i, const int* bond_j,
+                               int stretches, const std::vector<double>& cost = {});
 
 class Simulation {
  public:
@@ -251,12 +254,14 @@ class Simulation {
   /// Each loop's split among the threads (integrate, pairs, bonds, finish), refitted to
   /// the threads' times at every step.
   backend::Balance balance_[4];
-  // neighbour list (half, CSR by first particle) and per-pair history/buffers
+  // neighbour list (half, CSR by first particle: pair_off_, and each row entry's slot) and,
+  // in slot order, the pairs' particles, history and buffers
   Index pairs_n_ = 0;
   Array<int> pi_, pj_;
   Array<Vec3> shear_, pF_, pTi_, pTj_;
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
+  Array<int> pair_slot_;    ///< each row entry's slot in the pair arrays (pair_slots)
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
   /// kernels::SweepPlan's arrays, planned for sweep_threads_ stretches (one a thread)
   struct SweepArrays {
@@ -273,7 +278,8 @@ class Simulation {
   std::vector<Index> sweep_cuts_;
   Index sweep_steps_ = 0;
   /// Plans the sweep for `threads` threads from the pair rows off, nbr (the host's).
-  void plan_sweep(const std::vector<Index>& off, const std::vector<int>& nbr, int threads);
+  void plan_sweep(const std::vector<Index>& off, const std::vector<int>& pair_i, const std::vector<int>& pair_j,
+                  int threads);
   kernels::SweepPlan sweep_plan();
   Array<kernels::LoadEntry> load_;
   Array<Vec3> x_ref_;

@@ -299,15 +299,16 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
   const Index S = kernels::kSensorBlock, n = 3 * S - 5;   // 3 blocks, the last short
   std::vector<Index> pair_off(static_cast<std::size_t>(n + 1));
   for (Index i = 0; i <= n; ++i) pair_off[i] = 2 * i;   // two pairs a row: (i, i + 1), (i, i + 2) within n
-  std::vector<int> pair_j;
+  std::vector<int> pair_i, pair_j;   // in row order
   for (Index i = 0; i < n; ++i) {
+    pair_i.insert(pair_i.end(), 2, static_cast<int>(i));
     pair_j.push_back(static_cast<int>(std::min(i + 1, n - 1)));
     pair_j.push_back(static_cast<int>(std::min(i + 2, n - 1)));
   }
   // bonds by lower particle: block 1, block 0, block 2, block 0, block 0 (with block 1)
   const std::vector<int> bi{int(S + 3), 5, int(2 * S), int(S - 1), int(2 * S - 1)};
   const std::vector<int> bj{int(S + 4), 1, int(2 * S + 1), int(S), 7};
-  SweepPlanHost h = build_sweep_plan(n, pair_off, pair_j, 5, bi.data(), bj.data(), 1);
+  SweepPlanHost h = build_sweep_plan(n, pair_off, pair_i, pair_j, 5, bi.data(), bj.data(), 1);
   CHECK(h.pair_end == std::vector<Index>{2 * S, 4 * S, 2 * n});
   // block 0: bonds 1, 3, 4 (the last: 4, so 0..4); blocks 1, 2: nothing later
   CHECK(h.bond_end == std::vector<Index>{5, 5, 5});
@@ -316,12 +317,12 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
   CHECK(h.stretch_bond == std::vector<Index>{0, 5});
   CHECK(h.deferred_blocks.empty());
   const std::vector<int> bi2{5, int(S + 3), int(2 * S)}, bj2{1, int(S + 4), int(2 * S + 1)};
-  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 1);
+  h = build_sweep_plan(n, pair_off, pair_i, pair_j, 3, bi2.data(), bj2.data(), 1);
   CHECK(h.bond_end == std::vector<Index>{1, 2, 3});
   // three stretches: cuts between particles at even shares of the work (2 pairs and 3 for
   // the final pass a particle; the deferred blocks' final passes left out), the pairs and
   // bonds of each at the cuts rounded up to 8
-  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 3);
+  h = build_sweep_plan(n, pair_off, pair_i, pair_j, 3, bi2.data(), bj2.data(), 3);
   REQUIRE(h.stretch_at.size() == 4);
   CHECK(h.stretch_at.front() == 0);
   CHECK(h.stretch_at.back() == n);
@@ -341,24 +342,27 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
   CHECK(h.stretch_bond.back() == 3);
   // deferred: each block a cut passes through, and each block outside a stretch that one of
   // its pairs or bonds involves; no other
-  std::vector<unsigned char> want(3, 0);
-  const auto stretch_of = [&](Index k) {
-    Index s = 0;
-    while (k >= h.stretch_at[s + 1]) ++s;
-    return s;
-  };
-  for (std::size_t s = 1; s < 3; ++s)
-    if (h.stretch_at[s] % S != 0) want[h.stretch_at[s] / S] = 1;
-  for (Index s = 0; s < 3; ++s) {
-    for (Index e = h.stretch_pair[s]; e < h.stretch_pair[s + 1]; ++e) {
-      const Index i = e / 2, j = pair_j[e];
-      if (stretch_of(i) != s) want[i / S] = 1;
-      if (stretch_of(j) != s) want[j / S] = 1;
+  const auto deferred_of = [&](const SweepPlanHost& plan) {
+    const Index ns = static_cast<Index>(plan.stretch_at.size()) - 1;
+    std::vector<unsigned char> d(3, 0);
+    const auto stretch_of = [&](Index k) {
+      Index s = 0;
+      while (k >= plan.stretch_at[s + 1]) ++s;
+      return s;
+    };
+    for (Index s = 1; s < ns; ++s)
+      if (plan.stretch_at[s] % S != 0) d[plan.stretch_at[s] / S] = 1;
+    for (Index s = 0; s < ns; ++s) {
+      for (Index e = plan.stretch_pair[s]; e < plan.stretch_pair[s + 1]; ++e)
+        for (Index k : {Index(pair_i[e]), Index(pair_j[e])})
+          if (stretch_of(k) != s) d[k / S] = 1;
+      for (Index m = plan.stretch_bond[s]; m < plan.stretch_bond[s + 1]; ++m)
+        for (Index k : {Index(bi2[m]), Index(bj2[m])})
+          if (stretch_of(k) != s) d[k / S] = 1;
     }
-    for (Index m = h.stretch_bond[s]; m < h.stretch_bond[s + 1]; ++m)
-      for (Index k : {Index(bi2[m]), Index(bj2[m])})
-        if (stretch_of(k) != s) want[k / S] = 1;
-  }
+    return d;
+  };
+  const std::vector<unsigned char> want = deferred_of(h);
   CHECK(h.deferred == want);
   std::vector<Index> listed;
   for (Index blk = 0; blk < 3; ++blk)
@@ -372,7 +376,7 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
     REQUIRE(plan.inner_pair.size() == static_cast<std::size_t>(2 * ns));
     REQUIRE(plan.inner_bond.size() == static_cast<std::size_t>(2 * ns));
     const auto deferred_particle = [&](Index k) { return plan.deferred[k / S] != 0; };
-    const auto pair_touches = [&](Index e) { return deferred_particle(e / 2) || deferred_particle(pair_j[e]); };
+    const auto pair_touches = [&](Index e) { return deferred_particle(pair_i[e]) || deferred_particle(pair_j[e]); };
     const auto bond_touches = [&](Index m) { return deferred_particle(b_i[m]) || deferred_particle(b_j[m]); };
     Index inner = 0;
     const auto check_run = [&](Index r0, Index r1, Index b, Index e, const auto& touches) {
@@ -410,17 +414,32 @@ TEST_CASE("sweep plan: pairs to each block's row end, bonds to the last one whos
   CHECK(want == std::vector<unsigned char>{1, 1, 1});
   CHECK(check_inner(h, bi2, bj2) == 0);
   // two, pairs only: the cut's block deferred, most pairs of the others inner
-  const SweepPlanHost two = build_sweep_plan(n, pair_off, pair_j, 0, nullptr, nullptr, 2);
+  const SweepPlanHost two = build_sweep_plan(n, pair_off, pair_i, pair_j, 0, nullptr, nullptr, 2);
   INFO("cut at " << two.stretch_at[1]);
   CHECK(std::count(two.deferred.begin(), two.deferred.end(), 1) == 1);
   CHECK(check_inner(two, {}, {}) > n);
   // one stretch: nothing deferred, its whole ranges inner
-  h = build_sweep_plan(n, pair_off, pair_j, 3, bi2.data(), bj2.data(), 1);
+  h = build_sweep_plan(n, pair_off, pair_i, pair_j, 3, bi2.data(), bj2.data(), 1);
   CHECK(h.inner_pair == std::vector<Index>{0, 2 * n});
   CHECK(h.inner_bond == std::vector<Index>{0, 3});
-  h = build_sweep_plan(n, pair_off, pair_j, 0, nullptr, nullptr, 8);   // more stretches than blocks: one a block
+  h = build_sweep_plan(n, pair_off, pair_i, pair_j, 0, nullptr, nullptr, 8);   // more stretches than blocks: one a block
   CHECK(h.bond_end == std::vector<Index>{0, 0, 0});
   CHECK(h.stretch_at.size() == 4);
+  // a block's pairs in any order within its rows' slots (the pair arrays' order with
+  // capsules, pair_slots): here reversed; the plan reads each slot's particles
+  for (Index b = 0; b < n; b += S) {
+    const auto e0 = static_cast<std::ptrdiff_t>(pair_off[b]), e1 = static_cast<std::ptrdiff_t>(pair_off[std::min(n, b + S)]);
+    std::reverse(pair_i.begin() + e0, pair_i.begin() + e1);
+    std::reverse(pair_j.begin() + e0, pair_j.begin() + e1);
+  }
+  for (int ns : {2, 3}) {
+    INFO(ns << " stretches, each block's pairs reversed");
+    h = build_sweep_plan(n, pair_off, pair_i, pair_j, 3, bi2.data(), bj2.data(), ns);
+    CHECK(h.pair_end == std::vector<Index>{2 * S, 4 * S, 2 * n});
+    CHECK(h.deferred == deferred_of(h));
+    CHECK(std::count(h.deferred.begin(), h.deferred.end(), 1) >= 1);
+    check_inner(h, bi2, bj2);
+  }
 }
 
 TEST_CASE("kinetic_energy() after step(false) refuses: the particles are half a step ahead", "[determinism]") {
