@@ -239,37 +239,57 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   const double t0 = wall_time();
   std::int64_t s = 0;
   const std::int64_t series_every = std::max<std::int64_t>(1, out_every / 10);
-  for (s = 1; s <= max_steps; ++s) {
-    // Steps after which the particles are read: curve samples (breaks located by the
-    // elements' heights), series and frames. Every other step lets the simulation begin the
-    // next one in its last pass (Simulation::step). The roller force and the time are read
-    // after every step; they stay valid.
-    const bool sample_next = s > settle_steps && (contact_travel >= 0 ? fcount + 1 : 1) >= sample_every;
-    const bool read_after = sample_next || s % series_every == 0 || (w && s % out_every == 0) || s == max_steps;
-    sim.step(read_after);
-    const double travel = (sim.time() - rig.settle_time) * rig.speed;
+  // after every step, from the roller force and the time (valid while the particles run
+  // ahead): first contact, the force summed into the curve's samples. It ends the steps
+  // where the plan of the reads below changes (first contact), where a sample is complete
+  // (a planned read) and where the rollers pass the sample untouched.
+  bool sample_due = false, contact_now = false, missed = false;
+  double travel = 0;
+  const auto observe = [&]() {
+    ++s;
+    travel = (sim.time() - rig.settle_time) * rig.speed;
     const double F = sim.geometry_force(gl).z + sim.geometry_force(gr).z;
     if (s > settle_steps) {
-      if (contact_travel < 0 && F > rig.contact_force) contact_travel = travel;
+      if (contact_travel < 0 && F > rig.contact_force) {
+        contact_travel = travel;
+        contact_now = true;
+      }
       if (contact_travel >= 0) {
         fsum += F;
-        ++fcount;
-        if (fcount == sample_every) {
-          res.deflection.push_back(travel - contact_travel);
-          res.force.push_back(fsum / fcount);
-          fsum = 0;
-          fcount = 0;
-          note_breaks();
-          peak_utilisation(sim, peak);
-          if (travel - contact_travel >= rig.stroke - 1e-12) break;
-        }
+        sample_due = ++fcount == sample_every;
       } else if (travel > rig.gap + 5e-3) {
-        break;
+        missed = true;
       }
     }
+    return !(sample_due || contact_now || missed);
+  };
+  while (s < max_steps) {
+    // The next step after which the particles are read: a curve sample's last step (breaks
+    // are located by the elements' heights; once contact is found, every sample_every
+    // steps, and before it, with samples of one step, each step after settling, which may
+    // be the first), series, frames, the last step. The steps up to it go in one advance:
+    // each but the last lets the simulation begin the next one in its last pass.
+    std::int64_t next = std::min(max_steps, (s / series_every + 1) * series_every);
+    if (w) next = std::min(next, (s / out_every + 1) * out_every);
+    if (contact_travel >= 0) next = std::min(next, s + (sample_every - fcount));
+    else if (sample_every == 1) next = std::min(next, std::max(s + 1, settle_steps + 1));
+    contact_now = false;
+    sim.advance(next - s, true, observe);
+    progress.update(s);
+    if (missed) break;
+    if (sample_due) {
+      sample_due = false;
+      res.deflection.push_back(travel - contact_travel);
+      res.force.push_back(fsum / fcount);
+      fsum = 0;
+      fcount = 0;
+      note_breaks();
+      peak_utilisation(sim, peak);
+      if (travel - contact_travel >= rig.stroke - 1e-12) break;
+    }
+    if (s < next) continue;   // ended at first contact: the particles are ahead, and no read is due
     if (s % series_every == 0) series.sample(sim);
     if (w && s % out_every == 0) write_frame(*w, sim);
-    progress.update(s);
   }
   res.wall_s = wall_time() - t0;
   progress.finish();

@@ -875,8 +875,11 @@ struct PhaseClock {
 
 void Simulation::step(bool read_after) { advance(1, read_after); }
 
-void Simulation::advance(std::int64_t n, bool read_after) {
-  while (n > 0) n -= advance_some(n, read_after);
+std::int64_t Simulation::advance(std::int64_t n, bool read_after, const StepObserver& each) {
+  std::int64_t done = 0;
+  bool stopped = false;
+  while (done < n && !stopped) done += advance_some(n - done, read_after, each, stopped);
+  return done;
 }
 
 bool Simulation::build_forced(double moved) const {
@@ -885,7 +888,7 @@ bool Simulation::build_forced(double moved) const {
 
 bool Simulation::lists_stretched(double maxd2) const { return maxd2 > 0.25 * skin_ * skin_; }
 
-std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
+std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const StepObserver& each, bool& stopped) {
   if (!initialized_) initialize();
   PhaseClock clock;
   kernels::ParticleView p = particles.view();
@@ -930,10 +933,11 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
         failed = true;
         return false;
       }
+      if (each && !each()) stopped = true;
       if (taken == steps && last == kernels::Finish::Kick) return false;
       ahead_ = true;
       ahead_maxd2_ = fin;
-      if (taken == steps) return false;
+      if (taken == steps || stopped) return false;
       const double t = time_ + dt_;
       const double moved_then = G > 0 ? geometry_moved(t) : 0.0;
       if (build_forced(moved_then) || lists_stretched(fin)) return false;
@@ -973,6 +977,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after) {
     ahead_ = true;
     ahead_maxd2_ = fin;
   }
+  if (each && !each()) stopped = true;
   return 1;
 }
 

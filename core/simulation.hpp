@@ -2,6 +2,7 @@
 /// \file simulation.hpp
 /// The simulation: stores, material and pair tables, geometries with prescribed motion,
 /// neighbour lists with contact history, and the step loop of DESIGN.md.
+#include <functional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -162,13 +163,19 @@ class Simulation {
   /// (one pass over the particles instead of two, results bitwise the same). time(),
   /// geometry_force(), the bonds and the pair counts stay valid.
   void step(bool read_after = true);
+  /// What advance() calls after each step, with time(), geometry_force() and the bonds
+  /// valid for that step (the particles not: they may be ahead): false ends the advance
+  /// after that step. Called on one thread, between the steps of a go.
+  using StepObserver = std::function<bool()>;
   /// Advance n time steps, as n calls of step(false) and a last one of step(read_after),
   /// with the results bitwise theirs. Where the sweep takes the steps, up to
   /// kSweepSteps of them run in one go (kernels::sweep_steps: one parallel region, one
   /// synchronisation a step), the checks between steps (neighbour lists, geometry motion,
   /// broken bonds, numerical failure) made by one thread in between; a step after which
-  /// the lists must be built again ends the go, and the next one builds them.
-  void advance(std::int64_t n, bool read_after = true);
+  /// the lists must be built again ends the go, and the next one builds them. each, where
+  /// given, is called after every step; where it ends the advance before the n-th step,
+  /// the state is as after step(false). Returns the steps taken.
+  std::int64_t advance(std::int64_t n, bool read_after = true, const StepObserver& each = {});
   /// The most steps advance() takes in one go (the sweep's split is refitted between them).
   static constexpr std::int64_t kSweepSteps = 256;
   /// True after step(false): the particles are already half a step further (kicked, drifted).
@@ -224,8 +231,9 @@ class Simulation {
   void build_geometry_candidates();
   kernels::GeomDesc geometry_desc(int g) const;   ///< geometry g as the kernels see it at time_
   double geometry_moved(double t) const;   ///< the geometries' largest displacement at time t since the last build
-  /// Up to n steps of advance(): those of one go, or one step off the sweep; returns how many.
-  std::int64_t advance_some(std::int64_t n, bool read_after);
+  /// Up to n steps of advance(): those of one go, or one step off the sweep; returns how
+  /// many (stopped: each ended them).
+  std::int64_t advance_some(std::int64_t n, bool read_after, const StepObserver& each, bool& stopped);
   /// Whether the next step's start builds the lists whatever the particles did: a bond broke
   /// (rebuild_due_), or the geometries' displacement `moved` and the references' shift
   /// leave the geometry candidates no room.

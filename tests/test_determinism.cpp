@@ -57,12 +57,8 @@ void check_same_particles(const State& a, const State& b) {
 /// between all neighbours within the creation rule (weak: some break). sweep: whether a
 /// one-thread step may take the sweep (Simulation::sweep). advance: the steps between reads
 /// in one Simulation::advance call each (the sweep takes them in goes of several steps).
-State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0,
-             bool advance = false) {
-  const int before = backend::concurrency();
-  backend::set_threads(threads);
+void fill_bed(Simulation& sim, bool bonded) {
   const Material grain{"grain", 1.0e7, 0.3, 1000.0}, wall{"wall", 2.1e11, 0.3, 7850.0};
-  Simulation sim;
   T::setup_tables(sim, {grain, wall}, T::coefficients(0.4, 0.5, 0.05));
   sim.settings.gravity = Vec3{0, 0, -9.81};
   const int nx = 20, ny = 12, nz = 14;
@@ -89,6 +85,14 @@ State settle(int threads, int steps, int read_every = 1, bool bonded = false, bo
     sim.tables.set_bond(0, 0, 0, BondPairParams{2e10, 8e9, 1e5, 1e5, 0.8, true});
     sim.create_bonds_by_contact(1.1);
   }
+}
+
+State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0,
+             bool advance = false) {
+  const int before = backend::concurrency();
+  backend::set_threads(threads);
+  Simulation sim;
+  fill_bed(sim, bonded);
   sim.sweep = sweep;
   sim.sweep_stretches = stretches;
   sim.initialize();
@@ -224,6 +228,58 @@ TEST_CASE("max_speed stops a fused step (step(false)) and advance(20) at the sam
            << (how == 0 ? ", plain steps" : how == 1 ? ", fused steps" : ", one advance(20)"));
       CHECK(stopped == 11);
     }
+}
+
+// Simulation::advance with an observer (culm bend takes its steps so): called after every
+// step, with that step's time and wall forces, bitwise those of single steps; ending the
+// advance early leaves the particles ahead as step(false) does, and the run goes on to the
+// single steps' state bitwise. With and without the sweep, on 1 and 2 threads, bonded (bonds
+// break, so goes end at rebuilds too).
+TEST_CASE("advance with an observer: called after each step with the time and wall forces of single steps - ended "
+          "early the state is ahead and the run goes on bitwise",
+          "[determinism]") {
+  const int before = backend::concurrency();
+  const int steps = 400, stop_at = 161;
+  for (int threads : {1, 2})
+    for (bool sweep : {true, false}) {
+      INFO(threads << " thread(s), " << (sweep ? "sweep" : "three passes"));
+      backend::set_threads(threads);
+      std::vector<double> t_ref, t_obs;
+      std::vector<Vec3> f_ref, f_obs;
+      Simulation a, b;
+      for (Simulation* sim : {&a, &b}) {
+        fill_bed(*sim, true);
+        sim->sweep = sweep;
+        sim->initialize();
+      }
+      for (int i = 1; i <= steps; ++i) {
+        a.step(true);
+        t_ref.push_back(a.time());
+        for (int g = 0; g < 5; ++g) f_ref.push_back(a.geometry_force(g));
+      }
+      const auto each = [&]() {
+        t_obs.push_back(b.time());
+        for (int g = 0; g < 5; ++g) f_obs.push_back(b.geometry_force(g));
+        return static_cast<int>(t_obs.size()) != stop_at;
+      };
+      CHECK(b.advance(steps, true, each) == stop_at);
+      CHECK(b.state_ahead());
+      CHECK(b.step_count() == stop_at);
+      CHECK(b.advance(steps - stop_at, true, each) == steps - stop_at);
+      CHECK(!b.state_ahead());
+      CHECK(same(t_obs, t_ref));
+      CHECK(same(f_obs, f_ref));
+      CHECK(std::any_of(f_ref.begin(), f_ref.end(), [](Vec3 f) { return norm2(f) > 0; }));
+      a.particles.to_host();
+      b.particles.to_host();
+      CHECK(a.rebuilds() == b.rebuilds());
+      CHECK(a.rebuilds() > 1);
+      CHECK(same(std::vector<Vec3>(a.particles.x.host(), a.particles.x.host() + a.particles.size()),
+                 std::vector<Vec3>(b.particles.x.host(), b.particles.x.host() + b.particles.size())));
+      CHECK(same(std::vector<Vec3>(a.particles.L.host(), a.particles.L.host() + a.particles.size()),
+                 std::vector<Vec3>(b.particles.L.host(), b.particles.L.host() + b.particles.size())));
+    }
+  backend::set_threads(before);
 }
 
 // kernels::sweep_steps: the pairs, the bonds and the final pass run as one sweep over the
