@@ -32,6 +32,15 @@ CULM_INLINE Vec3T<R> omega_from_angmom(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_iner
   return select(iso, w, ws);
 }
 
+/// omega_from_angmom for bodies all symmetric about their z axis and not isotropic (every
+/// lane a capsule): its capsule form alone, the same arithmetic without the selections.
+template <class R>
+CULM_INLINE Vec3T<R> omega_symmetric(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_inertia) {
+  using namespace math;
+  const Vec3T<R> a = axis_z(q);
+  return inv_inertia.x * L + ((inv_inertia.z - inv_inertia.x) * dot(a, L)) * a;
+}
+
 /// q + h * (0, w) (x) q, normalised (q unit: the step moves it off the sphere by
 /// O(h^2 |w|^2), which normalized_near_unit corrects without a root).
 template <class R>
@@ -40,17 +49,22 @@ CULM_INLINE QuatT<R> advance_quat(QuatT<R> q, Vec3T<R> w, math::Scalar<R> h) {
   return math::normalized_near_unit(QuatT<R>{q.w + h * wq.w, q.x + h * wq.x, q.y + h * wq.y, q.z + h * wq.z});
 }
 
-/// One Richardson step of dq/dt = 1/2 w (x) q over dt with w recomputed from L at the half step.
-template <class R>
-CULM_INLINE QuatT<R> richardson(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_inertia, double dt) {
+/// One Richardson step of dq/dt = 1/2 w (x) q over dt with w recomputed from L at the half
+/// step, omega(q) the angular velocity at orientation q (default: omega_from_angmom).
+template <class R, class Omega>
+CULM_INLINE QuatT<R> richardson_with(QuatT<R> q, double dt, const Omega& omega) {
   const double dtq = 0.5 * dt;
-  const Vec3T<R> w0 = omega_from_angmom(q, L, inv_inertia);
+  const Vec3T<R> w0 = omega(q);
   const QuatT<R> qfull = advance_quat(q, w0, dtq);
   QuatT<R> qh = advance_quat(q, w0, 0.5 * dtq);
-  const Vec3T<R> wh = omega_from_angmom(qh, L, inv_inertia);
+  const Vec3T<R> wh = omega(qh);
   qh = advance_quat(qh, wh, 0.5 * dtq);
   return math::normalized_near_unit(
       QuatT<R>{2.0 * qh.w - qfull.w, 2.0 * qh.x - qfull.x, 2.0 * qh.y - qfull.y, 2.0 * qh.z - qfull.z});
+}
+template <class R>
+CULM_INLINE QuatT<R> richardson(QuatT<R> q, Vec3T<R> L, Vec3T<R> inv_inertia, double dt) {
+  return richardson_with(q, dt, [&](QuatT<R> at) { return omega_from_angmom(at, L, inv_inertia); });
 }
 
 /// Solid capsule mass and principal inertia (body z = axis), SPEC 5.3.

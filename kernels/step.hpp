@@ -302,9 +302,18 @@ CULM_INLINE math::Real<W> start_lanes(BodyLanes<W>& s, Span<Vec3> tip_ref, Index
     QuatT<R> q = s.q;
     if (any(!rich)) q = advance_quat(s.q, s.w, 0.5 * dt);
     if (any(rich)) {
-      const QuatT<R> qr = richardson(s.q, s.L, s.ii, dt);
-      q = select(rich, qr, q);
-      s.w = select(rich, omega_from_angmom(qr, s.L, s.ii), s.w);
+      // every lane a capsule (the bending sample's batches): the capsule form of omega alone
+      const auto sym = (s.ii.x == s.ii.y) & !(s.ii.x == s.ii.z);
+      if (!any(!sym)) {
+        const auto omega = [&](QuatT<R> at) { return omega_symmetric(at, s.L, s.ii); };
+        const QuatT<R> qr = richardson_with(s.q, dt, omega);
+        q = select(rich, qr, q);
+        s.w = select(rich, omega(qr), s.w);
+      } else {
+        const QuatT<R> qr = richardson(s.q, s.L, s.ii, dt);
+        q = select(rich, qr, q);
+        s.w = select(rich, omega_from_angmom(qr, s.L, s.ii), s.w);
+      }
     }
     // spheres whose orientation is not kept keep their q, whatever shares their batch
     s.q = s.orient_spheres ? q : select(s.spheres(), s.q, q);

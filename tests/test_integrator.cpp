@@ -248,6 +248,7 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
       std::mt19937 rng(11);
       std::uniform_real_distribution<double> u(-1, 1);
       const auto rv = [&](double s) { return Vec3{s * u(rng), s * u(rng), s * u(rng)}; };
+      const auto is_sphere = [](Index k) { return k % 5 == 0 && !(k >= 40 && k < 48); };
       ParticleStore P;
       for (Index k = 0; k < n; ++k) {
         ParticleSpec s;
@@ -256,12 +257,15 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
         s.velocity = rv(2.0);
         s.angular_velocity = rv(k % 5 == 4 ? 2000.0 : 50.0);   // 2000 rad/s: |q|^2 - 1 > 1e-5 in a step
         s.radius = 1e-3;
-        s.length = k % 5 == 0 ? 0.0 : 6e-3;   // spheres and capsules
+        // spheres and capsules; 40 to 47 capsules only, two moments each: whole batches of
+        // 8, 4 and 2 that take the capsule form of omega alone (omega_symmetric)
+        const bool capsules_only = k >= 40 && k < 48;
+        s.length = is_sphere(k) ? 0.0 : 6e-3;
         s.density = 500.0;
         s.frozen = k % 5 == 2;
         s.external_force = rv(1e-3);
         P.add(s);
-        if (k % 5 == 3) P.inv_inertia[k] = Vec3{1.1, 1.7, 2.3} * (1.0 / P.mass[k] / 1e-6);   // three moments
+        if (k % 5 == 3 && !capsules_only) P.inv_inertia[k] = Vec3{1.1, 1.7, 2.3} * (1.0 / P.mass[k] / 1e-6);   // three moments
       }
       P.v[n - 2] = Vec3{60.0, 0, 0};   // over vmax: the kick flags it
       FinishFixture fx;
@@ -329,7 +333,7 @@ TEST_CASE("steps 1 and 7 in SIMD lanes (2, 4, 8 at once) give the one-particle r
           CHECK(T::same_bits(a->f, b->f));
           for (Index k = 0; k < n; ++k) {
             INFO("particle " << k);
-            const bool sphere = k % 5 == 0;
+            const bool sphere = is_sphere(k);
             CHECK(T::same_bits(std::vector<Quat>{a->q[k]}, std::vector<Quat>{sphere ? s0.q[k] : b->q[k]}));
           }
         }
