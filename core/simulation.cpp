@@ -317,6 +317,7 @@ void Simulation::rebuild_neighbours() {
     std::vector<int> vi(static_cast<std::size_t>(np)), vj(static_cast<std::size_t>(np));
     if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); pair_slot_.to_host(); }
     const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
+    const auto old_slot = [&](Index a) { return pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[a]) : a; };
     for (Index i = 0; i < n; ++i) {
       Index a = have_old ? pair_off_[i] : 0;
       const Index ae = have_old ? pair_off_[i + 1] : 0;
@@ -324,8 +325,8 @@ void Simulation::rebuild_neighbours() {
         const int j = nbr[e], se = slot[e];
         vi[se] = static_cast<int>(i);
         vj[se] = j;
-        while (a < ae && pj_[pair_slot_[a]] < j) ++a;
-        if (a < ae && pj_[pair_slot_[a]] == j) shear[se] = shear_[pair_slot_[a]];
+        while (a < ae && pj_[old_slot(a)] < j) ++a;
+        if (a < ae && pj_[old_slot(a)] == j) shear[se] = shear_[old_slot(a)];
       }
     }
     pairs_n_ = np;
@@ -333,7 +334,8 @@ void Simulation::rebuild_neighbours() {
     pj_.assign(vj);
     shear_.assign(shear);
     pair_off_.assign(off);
-    pair_slot_.assign(slot);
+    // kept where it is not the rows' order (beds of spheres: empty)
+    pair_slot_.assign(capsules_ ? slot : std::vector<int>{});
     pF_.resize(np); pTi_.resize(np); pTj_.resize(np);
     // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
     touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
@@ -1054,7 +1056,10 @@ std::size_t Simulation::bytes() const {
 std::vector<std::pair<int, int>> Simulation::candidate_list() {
   pi_.to_host(); pj_.to_host(); pair_slot_.to_host();
   std::vector<std::pair<int, int>> out;
-  for (Index e = 0; e < pairs_n_; ++e) out.emplace_back(pi_[pair_slot_[e]], pj_[pair_slot_[e]]);
+  for (Index e = 0; e < pairs_n_; ++e) {
+    const Index m = pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[e]) : e;
+    out.emplace_back(pi_[m], pj_[m]);
+  }
   return out;
 }
 

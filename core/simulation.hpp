@@ -269,7 +269,7 @@ class Simulation {
   Array<Vec3> shear_, pF_, pTi_, pTj_;
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
-  Array<int> pair_slot_;    ///< each row entry's slot in the pair arrays (pair_slots)
+  Array<int> pair_slot_;    ///< each row entry's slot in the pair arrays (pair_slots; empty: the row order)
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
   /// kernels::SweepPlan's arrays, planned for sweep_threads_ stretches (one a thread)
   struct SweepArrays {
