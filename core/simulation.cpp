@@ -304,7 +304,13 @@ void Simulation::rebuild_neighbours() {
   const Index np = static_cast<Index>(nbr.size());
   // each pair's slot in the pair arrays (pair_slot_): the rows' order, except that with
   // capsules each sensor block's pairs are stored those that touch now first (pair_slots)
-  std::vector<int> slot = pair_slots(particles, off, nbr, capsules_);
+  const std::vector<int> slot = pair_slots(particles, off, nbr, capsules_);
+  std::vector<int> si(static_cast<std::size_t>(np)), sj(static_cast<std::size_t>(np));   // each slot's particles
+  for (Index i = 0; i < n; ++i)
+    for (Index e = off[i]; e < off[i + 1]; ++e) {
+      si[slot[e]] = static_cast<int>(i);
+      sj[slot[e]] = nbr[e];
+    }
 
   const int threads = backend::concurrency();
   // the rest in two parts that touch different members, side by side where there are
@@ -314,7 +320,6 @@ void Simulation::rebuild_neighbours() {
     // carry the tangential history over by pair identity (both rows sorted by j; the old
     // pair of row entry a in its slot pair_slot_[a], the new one of entry e in slot[e])
     std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
-    std::vector<int> vi(static_cast<std::size_t>(np)), vj(static_cast<std::size_t>(np));
     if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); pair_slot_.to_host(); }
     const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
     const auto old_slot = [&](Index a) { return pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[a]) : a; };
@@ -322,16 +327,14 @@ void Simulation::rebuild_neighbours() {
       Index a = have_old ? pair_off_[i] : 0;
       const Index ae = have_old ? pair_off_[i + 1] : 0;
       for (Index e = off[i]; e < off[i + 1]; ++e) {
-        const int j = nbr[e], se = slot[e];
-        vi[se] = static_cast<int>(i);
-        vj[se] = j;
+        const int j = nbr[e];
         while (a < ae && pj_[old_slot(a)] < j) ++a;
-        if (a < ae && pj_[old_slot(a)] == j) shear[se] = shear_[old_slot(a)];
+        if (a < ae && pj_[old_slot(a)] == j) shear[slot[e]] = shear_[old_slot(a)];
       }
     }
     pairs_n_ = np;
-    pi_.assign(vi);
-    pj_.assign(vj);
+    pi_.assign(si);
+    pj_.assign(sj);
     shear_.assign(shear);
     pair_off_.assign(off);
     // kept where it is not the rows' order (beds of spheres: empty)
@@ -358,12 +361,6 @@ void Simulation::rebuild_neighbours() {
                     slot.data());
     load_off_.assign(loff);
     load_.assign(load);
-    std::vector<int> si(static_cast<std::size_t>(np)), sj(static_cast<std::size_t>(np));
-    for (Index i = 0; i < n; ++i)
-      for (Index e = off[i]; e < off[i + 1]; ++e) {
-        si[slot[e]] = static_cast<int>(i);
-        sj[slot[e]] = nbr[e];
-      }
     plan_sweep(off, si, sj, threads);
   };
 #if CULM_BACKEND_ID == CULM_BACKEND_OPENMP
@@ -429,10 +426,10 @@ bool Simulation::shift_references(double geometry_moved) {
   return true;
 }
 
-void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& pair_i, const std::vector<int>& nbr,
+void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int>& pair_i, const std::vector<int>& pair_j,
                             int threads) {
   sweep_threads_ = threads;
-  const Index nb = bonds.size(), elements = particles.size() + static_cast<Index>(nbr.size()) + nb;
+  const Index nb = bonds.size(), elements = particles.size() + static_cast<Index>(pair_j.size()) + nb;
   // one stretch a thread where the work is worth a team (as the passes' loops decide,
   // backend::kParallelMin a thread), else one
   const int ns = sweep_stretches > 0 ? sweep_stretches
@@ -456,7 +453,7 @@ void Simulation::plan_sweep(const std::vector<Index>& off, const std::vector<int
              blk * kernels::kSensorBlock < sweep_cuts_[s + 1]; ++blk)
           sweep_cost_[blk] *= rate[s] / mean;
   }
-  const SweepPlanHost h = build_sweep_plan(particles.size(), off, pair_i, nbr, nb, nb > 0 ? &bonds.i[0] : nullptr,
+  const SweepPlanHost h = build_sweep_plan(particles.size(), off, pair_i, pair_j, nb, nb > 0 ? &bonds.i[0] : nullptr,
                                            nb > 0 ? &bonds.j[0] : nullptr, ns, sweep_cost_);
   sweep_work_ = h.stretch_work;
   sweep_cuts_ = h.stretch_at;

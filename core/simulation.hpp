@@ -285,7 +285,8 @@ class Simulation {
   std::vector<double> sweep_cost_, sweep_work_, sweep_time_;
   std::vector<Index> sweep_cuts_;
   Index sweep_steps_ = 0;
-  /// Plans the sweep for `threads` threads from the pair rows off, nbr (the host's).
+  /// Plans the sweep for `threads` threads from the pair rows off and each slot's
+  /// particles pair_i, pair_j (the host's).
   void plan_sweep(const std::vector<Index>& off, const std::vector<int>& pair_i, const std::vector<int>& pair_j,
                   int threads);
   kernels::SweepPlan sweep_plan();
