@@ -322,14 +322,13 @@ void Simulation::rebuild_neighbours() {
     std::vector<Vec3> shear(static_cast<std::size_t>(np), Vec3{});
     if (pairs_n_ > 0) { shear_.to_host(); pair_off_.to_host(); pj_.to_host(); pair_slot_.to_host(); }
     const bool have_old = pairs_n_ > 0 && pair_off_.size() == n + 1;
-    const auto old_slot = [&](Index a) { return pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[a]) : a; };
     for (Index i = 0; i < n; ++i) {
       Index a = have_old ? pair_off_[i] : 0;
       const Index ae = have_old ? pair_off_[i + 1] : 0;
       for (Index e = off[i]; e < off[i + 1]; ++e) {
         const int j = nbr[e];
-        while (a < ae && pj_[old_slot(a)] < j) ++a;
-        if (a < ae && pj_[old_slot(a)] == j) shear[slot[e]] = shear_[old_slot(a)];
+        while (a < ae && pj_[slot_of(a)] < j) ++a;
+        if (a < ae && pj_[slot_of(a)] == j) shear[slot[e]] = shear_[slot_of(a)];
       }
     }
     pairs_n_ = np;
@@ -1053,10 +1052,7 @@ std::size_t Simulation::bytes() const {
 std::vector<std::pair<int, int>> Simulation::candidate_list() {
   pi_.to_host(); pj_.to_host(); pair_slot_.to_host();
   std::vector<std::pair<int, int>> out;
-  for (Index e = 0; e < pairs_n_; ++e) {
-    const Index m = pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[e]) : e;
-    out.emplace_back(pi_[m], pj_[m]);
-  }
+  for (Index e = 0; e < pairs_n_; ++e) out.emplace_back(pi_[slot_of(e)], pj_[slot_of(e)]);
   return out;
 }
 

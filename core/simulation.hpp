@@ -270,6 +270,8 @@ class Simulation {
   Array<unsigned char> touching_;
   Array<Index> pair_off_;
   Array<int> pair_slot_;    ///< each row entry's slot in the pair arrays (pair_slots; empty: the row order)
+  /// Row entry e's slot (pair_slot_'s host copy).
+  Index slot_of(Index e) const { return pair_slot_.size() > 0 ? static_cast<Index>(pair_slot_[e]) : e; }
   Array<Index> load_off_;   ///< each particle's load entries (kernels::IncidenceView)
   /// kernels::SweepPlan's arrays, planned for sweep_threads_ stretches (one a thread)
   struct SweepArrays {
