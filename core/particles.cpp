@@ -86,7 +86,8 @@ void BondStore::grow(Index cap) {
   // blocks, zero-filled (the padding slots past the last bond included)
   const Index blocks = kernels::bond_blocks(cap);
   keep(state, blocks);
-  for (auto* a : {&F, &Ti, &Tj}) keep(*a, blocks * kernels::kBondBlock);
+  for (auto* a : {&F, &Ti, &Tj, &contact_shear}) keep(*a, blocks * kernels::kBondBlock);
+  keep(contact_touching, blocks * kernels::kBondBlock);
   cap_ = cap;
 }
 
@@ -106,6 +107,8 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   set_state(k, kernels::BondState{});
   status[k] = kernels::kBondIntact;
   set_loads(k, Vec3{}, Vec3{}, Vec3{});
+  contact_shear[k] = Vec3{};
+  contact_touching[k] = 0;
   return k;
 }
 
@@ -127,11 +130,27 @@ void BondStore::derive_damping(const ParticleStore& P, bool on) {
   sqrt_istar.assign(si);
 }
 
+void BondStore::derive_contacts(const ParticleStore& P) {
+  std::vector<double> c(static_cast<std::size_t>(kernels::bond_blocks(n_) * 4 * kernels::kBondBlock), 0.0);
+  for (Index k = 0; k < n_; ++k) {
+    const int a = i[k], b = j[k];
+    double Rstar, mstar;
+    kernels::reduced_radius_mass(P.radius[a], P.radius[b], P.mass[a], P.mass[b], Rstar, mstar);
+    const double f[4] = {P.hl[a], P.hl[b], Rstar, mstar};
+    for (int e = 0; e < 4; ++e) c[static_cast<std::size_t>(kernels::contact_const_at(k, e))] = f[e];
+  }
+  contact_const.assign(c);
+}
+
 void BondStore::to_device() {
   i.to_device(); j.to_device(); type.to_device(); anchor_i.to_device(); anchor_j.to_device();
   param.to_device(); param_sets.assign(sets_); state.to_device(); status.to_device(); F.to_device(); Ti.to_device(); Tj.to_device();
+  contact_shear.to_device(); contact_touching.to_device();
 }
-void BondStore::to_host() { state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); Tj.to_host(); }
+void BondStore::to_host() {
+  state.to_host(); status.to_host(); F.to_host(); Ti.to_host(); Tj.to_host();
+  contact_shear.to_host(); contact_touching.to_host();
+}
 
 kernels::BondView BondStore::view() {
   kernels::BondView b;
@@ -145,6 +164,8 @@ kernels::BondView BondStore::view() {
   // whole blocks of loads: a batch stores all its lanes, the padding's zeros included
   auto slots = [this](auto s) { s.n = kernels::bond_blocks(n_) * kernels::kBondBlock; return s; };
   b.F = slots(F.span()); b.Ti = slots(Ti.span()); b.Tj = slots(Tj.span());
+  b.contact_shear = slots(contact_shear.span()); b.contact_touching = slots(contact_touching.span());
+  b.contact_const = contact_const.span();
   b.sqrt_mstar = sqrt_mstar.span(); b.sqrt_istar = sqrt_istar.span();
   b.anchored = anchored_;
   b.several_sets = sets_.size() > 1;
@@ -155,7 +176,7 @@ std::size_t BondStore::bytes() const {
   return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + param.bytes() +
          sets_.size() * sizeof(kernels::BondParams) +
          state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes() + sqrt_mstar.bytes() +
-         sqrt_istar.bytes();
+         sqrt_istar.bytes() + contact_shear.bytes() + contact_touching.bytes() + contact_const.bytes();
 }
 
 void BondStore::count(Index& intact, Index& tension, Index& shear) {

@@ -87,6 +87,14 @@ class BondStore {
   /// masses do not change), derived by derive_damping at the first step with the dashpot
   /// on; empty until then.
   Array<double> sqrt_mstar, sqrt_istar;
+  /// The bonded pairs' Hertz-Mindlin contacts (`bonded_contacts`, computed with the bonds;
+  /// padded to whole blocks): tangential history, and 1 where the pair touched at the last
+  /// step. A broken bond's history goes to its pair at the next neighbour build.
+  Array<Vec3> contact_shear;
+  Array<unsigned char> contact_touching;
+  /// The contacts' constants (kernels::BondView::contact_const), derived by derive_contacts
+  /// before the first step with the contacts on; empty until then.
+  Array<double> contact_const;
 
   Index size() const { return n_; }
   /// Bond k's state and loads (host copies).
@@ -105,6 +113,9 @@ class BondStore {
   /// Fill (on) or release (off) sqrt_mstar, sqrt_istar from the particles' masses and
   /// transverse inertias, and copy them to the execution space.
   void derive_damping(const ParticleStore& P, bool on);
+  /// Fill contact_const from the particles' half lengths, radii and masses, and copy it to
+  /// the execution space.
+  void derive_contacts(const ParticleStore& P);
   void to_device();
   void to_host();
   kernels::BondView view();

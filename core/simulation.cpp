@@ -231,10 +231,11 @@ void find_candidates(const ParticleStore& P, double extra, std::vector<Index>& o
 /// sweep's plan keeps whole) are stored those whose bodies touch now first, then the
 /// others, each part in row order; without, in row order. The capsule pair kernel computes
 /// a batch of pairs in full where one of its pairs touches (the law, the velocities, the
-/// stores): in the bending sample, whose rows alternate between a ring neighbour that
-/// touches and a neighbour in the next ring that does not, every batch held one; stored
-/// so, the batches of the pairs apart are decided on their distances alone until their
-/// pairs come close (a neighbour build puts them with those that touch). Every pair's
+/// stores): in the bending sample of the rounds before its bonded pairs' contacts moved
+/// to the bond kernel, whose rows alternated between a ring neighbour that touches and a
+/// neighbour in the next ring that does not, every batch held one; stored so, the batches
+/// of the pairs apart are decided on their distances alone until their pairs come close (a
+/// neighbour build puts them with those that touch). Every pair's
 /// arithmetic is the same in any slot and each particle sums its loads in row order
 /// (build_load_list), so results do not depend on the slots. Beds of spheres keep the row
 /// order: their kernel compacts the touching pairs of each scan itself (pair_range).
@@ -279,8 +280,9 @@ void Simulation::rebuild_neighbours() {
   for (Index k = 1; k < n && uniform_set_ >= 0; ++k)
     if (particles.world[k] != particles.world[0] || particles.type[k] != particles.type[0]) uniform_set_ = -1;
   PairExclusion excluded;
-  if (!settings.bonded_contacts && bonds.size() > 0) {
-    // the intact bonds are their pairs' only interaction
+  if (bonds.size() > 0) {
+    // an intact bond's pair is no candidate: the bond is its only interaction, or the bond
+    // kernel computes its contact (bonded_contacts)
     bonds.status.to_host();
     const Index nb = bonds.size();
     excluded.off.assign(static_cast<std::size_t>(n + 1), 0);
@@ -330,6 +332,32 @@ void Simulation::rebuild_neighbours() {
         while (a < ae && pj_[slot_of(a)] < j) ++a;
         if (a < ae && pj_[slot_of(a)] == j) shear[slot[e]] = shear_[slot_of(a)];
       }
+    }
+    if (handover_due_) {
+      // the bonds broken since the last build hand their contact's history to their pairs
+      // (a bond's i may be its pair's j: the relative velocity, and the history, change sign)
+      bonds.contact_shear.to_host();
+      bonds.status.to_host();
+      // (a bond's i may be its pair's j: the relative velocity, and the history, change
+      // sign), and the loads of the step they broke in, their contact's, are cleared: the
+      // bond kernel passes over broken bonds
+      for (auto* a : {&bonds.contact_shear, &bonds.F, &bonds.Ti, &bonds.Tj}) a->to_host();
+      bonds.contact_touching.to_host();
+      bonds.status.to_host();
+      for (Index k = 0; k < bonds.size(); ++k) {
+        if (bonds.status[k] == kernels::kBondIntact || !bonds.contact_touching[k]) continue;
+        const Vec3 h = bonds.contact_shear[k];
+        const int i = std::min(bonds.i[k], bonds.j[k]), j = std::max(bonds.i[k], bonds.j[k]);
+        const auto row0 = nbr.begin() + off[i], row1 = nbr.begin() + off[i + 1];
+        const auto at = std::lower_bound(row0, row1, j);
+        if (at != row1 && *at == j) shear[slot[at - nbr.begin()]] = bonds.i[k] == i ? h : -1.0 * h;
+        bonds.contact_shear[k] = Vec3{};
+        bonds.contact_touching[k] = 0;
+        bonds.set_loads(k, Vec3{}, Vec3{}, Vec3{});
+      }
+      for (auto* a : {&bonds.contact_shear, &bonds.F, &bonds.Ti, &bonds.Tj}) a->to_device();
+      bonds.contact_touching.to_device();
+      handover_due_ = false;
     }
     pairs_n_ = np;
     pi_.assign(si);
@@ -850,6 +878,14 @@ void Simulation::initialize() {
   kernels::ParticleView p = particles.view();
   const kernels::TableView tab = table_view();
   kernels::compute_pair_contacts<kernels::HertzMindlinLaw>(p, pair_view(), tab, 0.0);
+  if (settings.bonded_contacts && bonds.size() > 0) {
+    // the bonded pairs' contacts (the bonds' loads are zero at t = 0)
+    bonds.derive_contacts(particles);
+    kernels::BondOptions o = bond_options(tab);
+    o.contacts_only = true;
+    o.damping = 0;   // the dashpot's constants are derived at the first step
+    kernels::compute_bonds<kernels::BondV2Law>(p, bonds.view(), 0.0, o);
+  }
   ahead_ = false;
   kernels::finish_step<kernels::HertzMindlinLaw>(p, pair_view(), bonds.view(), incidence_view(), geom_view(), tab,
                                                  settings.gravity, 0.0, scheme_of(settings.integrator),
@@ -878,6 +914,21 @@ std::int64_t Simulation::advance(std::int64_t n, bool read_after, const StepObse
   bool stopped = false;
   while (done < n && !stopped) done += advance_some(n - done, read_after, each, stopped);
   return done;
+}
+
+kernels::BondOptions Simulation::bond_options(const kernels::TableView& tab) const {
+  kernels::BondOptions o;
+  o.moment_feedback = settings.bond_moment_feedback;
+  o.damping = settings.bond_damping;
+  o.contacts = settings.bonded_contacts;
+  o.capsules = capsules_;
+  o.tab = tab;
+  return o;
+}
+
+void Simulation::bond_broke() {
+  rebuild_due_ = true;
+  handover_due_ = handover_due_ || settings.bonded_contacts;
 }
 
 bool Simulation::build_forced(double moved) const {
@@ -910,8 +961,10 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   const kernels::PairView c = pair_view();
   // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
+  if (settings.bonded_contacts && bonds.contact_const.size() != kernels::bond_blocks(bonds.size()) * 4 * kernels::kBondBlock)
+    bonds.derive_contacts(particles);
   const kernels::BondView b = bonds.view();
-  const kernels::BondOptions bo{settings.bond_moment_feedback, settings.bond_damping};
+  const kernels::BondOptions bo = bond_options(tab);
   constexpr double inf = std::numeric_limits<double>::infinity();
   if (sweep && backend::host_execution()) {
     const kernels::SweepPlan plan = sweep_plan();
@@ -926,7 +979,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
       ++taken;
       if (G > 0) sum_geometry_forces();
       // a broken bond's pair joins the contact search at the next step's build
-      if (broke && !settings.bonded_contacts) rebuild_due_ = true;
+      if (broke) bond_broke();
       if (fin == inf) {
         failed = true;
         return false;
@@ -969,7 +1022,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   if (G > 0) sum_geometry_forces();
   phase_.finish += clock.lap();
   // a broken bond's pair joins the contact search at the next step's build
-  if (broke && !settings.bonded_contacts) rebuild_due_ = true;
+  if (broke) bond_broke();
   if (fin == inf) numerical_failure();
   if (mode == kernels::Finish::KickStart) {
     ahead_ = true;
@@ -1027,6 +1080,11 @@ Index Simulation::touching_pairs() {
   touching_.to_host();
   Index c = 0;
   for (Index e = 0; e < pairs_n_; ++e) c += touching_[e];
+  if (settings.bonded_contacts && bonds.size() > 0) {
+    // the bonded pairs' contacts (a bond that broke in the last step included)
+    bonds.contact_touching.to_host();
+    for (Index k = 0; k < bonds.size(); ++k) c += bonds.contact_touching[k];
+  }
   return c;
 }
 

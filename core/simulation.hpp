@@ -81,9 +81,12 @@ struct Settings {
   bool bond_moment_feedback = true;
   double bond_damping = 0.0;
   /// Hertz-Mindlin contacts also between bonded elements where they overlap (EDEM; SPEC
-  /// 3.3). false: an intact bond is the pair's only interaction, as in Yade's cohesive
-  /// contacts and LAMMPS BPM (`overlay/pair no`); the pair joins the contact search at
-  /// the first neighbour build after its bond breaks, which follows at the next step.
+  /// 3.3), computed with the bonds (the bond kernel has the pair's state at hand; the
+  /// history lives with the bond, and goes to the pair when it joins the contact search).
+  /// false: an intact bond is the pair's only interaction, as in Yade's cohesive contacts
+  /// and LAMMPS BPM (`overlay/pair no`). Either way an intact bond's pair is kept out of the
+  /// contact search, and joins it at the first neighbour build after its bond breaks, which
+  /// follows at the next step.
   bool bonded_contacts = true;
   /// false: a sphere's orientation is not integrated and keeps its given value (it enters
   /// no force or torque of a sphere; LIGGGHTS and LAMMPS keep none). A sphere here has no
@@ -224,6 +227,11 @@ class Simulation {
   /// The contact set every candidate pair takes (Tables::idx; all particles of one type in
   /// one world), read without a lookup per pair; -1: none (tests).
   Index uniform_contact_set() const { return uniform_set_; }
+  /// The contact parameters as the kernels see them (after initialize).
+  kernels::TableView table_view();
+  /// The bond kernel's options from the settings (the bonded pairs' contacts with the
+  /// parameters tab; after initialize).
+  kernels::BondOptions bond_options(const kernels::TableView& tab) const;
 
  private:
   void upload_geometry();
@@ -238,6 +246,8 @@ class Simulation {
   /// (rebuild_due_), or the geometries' displacement `moved` and the references' shift
   /// leave the geometry candidates no room.
   bool build_forced(double moved) const;
+  /// After a step in which a bond broke: its pair joins the contact search at the next step.
+  void bond_broke();
   /// Whether a reference point moved more than a half skin (maxd2: the largest squared
   /// displacement): the next step's start shifts the references or builds the lists.
   bool lists_stretched(double maxd2) const;
@@ -246,7 +256,6 @@ class Simulation {
   kernels::GeomView geom_view();
   kernels::PairView pair_view();
   kernels::IncidenceView incidence_view();
-  kernels::TableView table_view();
 
   double dt_ = 0, time_ = 0, skin_ = 0;
   std::int64_t steps_ = 0;
@@ -254,7 +263,8 @@ class Simulation {
   Index rebuilds_ = 0, shifts_ = 0;
   Vec3 ref_shift_;   ///< the reference points' shift since the last build (shift_references)
   bool shift_references(double geometry_moved);
-  bool rebuild_due_ = false;    ///< a bond broke while bonded pairs are kept out of the contact search
+  bool rebuild_due_ = false;    ///< a bond broke: its pair joins the contact search
+  bool handover_due_ = false;   ///< a bond broke with its contact on: its history goes to the pair at the build
   bool ahead_ = false;          ///< the next step's start is done (step(false))
   bool capsules_ = true;        ///< some particle has hl > 0 (at the last neighbour build)
   double ahead_maxd2_ = 0;      ///< its largest squared displacement since the last build

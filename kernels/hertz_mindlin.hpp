@@ -43,6 +43,17 @@ CULM_INLINE ContactLawParams<double> law_params(const ContactParams& p) {
   return {p.Estar, p.Gstar, p.beta, p.mu_s, p.kt_kn};
 }
 
+/// A contact's reduced radius R* = ri rj / (ri + rj) and mass m* = mi mj / (mi + mj), with
+/// one division (for one pair, R = double, or for the lanes of a pack, each lane bitwise as
+/// one pair alone).
+template <class R>
+CULM_INLINE void reduced_radius_mass(R ri, R rj, R mi, R mj, R& Rstar, R& mstar) {
+  const R rs = ri + rj, msum = mi + mj;
+  const R inv = 1.0 / (rs * msum);
+  Rstar = ri * rj * msum * inv;
+  mstar = mi * mj * rs * inv;
+}
+
 struct HertzMindlinLaw {
   /// Hertz elastic normal force 4/3 E* sqrt(R*) delta^1.5.
   CULM_INLINE static double normal_elastic(double Estar, double Rstar, double delta) {

@@ -441,38 +441,40 @@ CULM_INLINE void clear_pair(const PairView& c, Index m) {
   c.F(m) = Vec3{0, 0, 0}; c.Ti(m) = Vec3{0, 0, 0}; c.Tj(m) = Vec3{0, 0, 0};
 }
 
-/// W candidate pairs at once (W = 1: one pair, R = double), the pairs k[0..W) (any
-/// pairs; the lanes of live, a bit each, are stored, the others are computed only; run:
-/// the W pairs k[0].. are consecutive and all live, and a batch with a touching pair stores
-/// every lane's loads and history whole, zero where apart, as a pair found apart is cleared): the
-/// closest points of the two axes (the centres of two spheres; of the axis segments where
-/// either has a straight part, looked at only where c.capsules), the Hertz-Mindlin law at
-/// the contact point, the loads and history stored. Each lane computes what its pair alone
-/// would, bit for bit, whichever pairs share its batch (the cases of the geometry are
-/// selections; tests/test_hertz.cpp compares widths). A batch with no touching pair does
-/// not load the velocities. Capsules: c.capsules (a separate copy for beds of spheres,
-/// which keep no segment values in registers).
-template <class Law, int W, bool Capsules>
-CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const TableView& tab, double dt, const Index* k,
-                            int live, bool run = false) {
+/// The loads of W contacts at once: the force on i (j gets -F), the torques on i and on j
+/// about their centres, and the tangential history after the step.
+template <class R>
+struct ContactLoadsT {
+  math::Vec3T<R> F, Ti, Tj, shear;
+};
+
+/// The Hertz-Mindlin contact of W pairs of bodies (i, j) at once, whoever holds the pairs:
+/// the candidate pairs (pair_lanes) and the bonded pairs, whose contact the bond kernel
+/// computes beside the bond (bond_batch: EDEM's overlay of the contact on the bond). xi, xj,
+/// ri, rj: the bodies' centres and radii; the rest is asked of `fetch` only where it enters:
+/// fetch.segments(hli, hlj, ai, aj) (Capsules, where a lane holds a capsule), and where a
+/// lane of `live` touches: fetch.motion(vi, wi, vj, wj), fetch.masses(mi, mj),
+/// fetch.params(i, j, cp, mu_r) (the lanes' contact sets) and fetch.shear() (the history).
+/// The closest points of the two axes (the centres of two spheres; of the axis segments
+/// where either has a straight part), the law at the contact point. Returns the lanes of
+/// live that touch, a bit each (out is set only where some lane does); each lane computes
+/// what its pair alone would, bit for bit (the cases of the geometry are selections).
+template <class Law, int W, bool Capsules, class Fetch>
+CULM_INLINE int contact_lanes(const math::Vec3T<math::Real<W>>& xi, const math::Vec3T<math::Real<W>>& xj,
+                              const math::Real<W>& ri, const math::Real<W>& rj, double dt, int live,
+                              const Fetch& fetch, ContactLoadsT<math::Real<W>>& out) {
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
-  int I[W], J[W];
-  for (int l = 0; l < W; ++l) {
-    I[l] = c.i(k[l]);
-    J[l] = c.j(k[l]);
-  }
   const auto lanes = [&](auto f) { return from_lanes<W>(f); };
-  const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
-  const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
   // the closest axis points: the centres of two spheres, otherwise of the axis segments
   V C1 = xi, C2 = xj, di, dj;
   if constexpr (Capsules) {
-    const R hli = gather_lanes<W>(p.hl, I), hlj = gather_lanes<W>(p.hl, J);
+    R hli, hlj;
+    V ai, aj;
+    fetch.segments(hli, hlj, ai, aj);
     const auto caps = (hli > R(0.0)) | (hlj > R(0.0));
     if (any(caps)) {
-      const V ai = gather_lanes<W>(p.axis, I), aj = gather_lanes<W>(p.axis, J);
       const V Pi = xi - hli * ai, Pj = xj - hlj * aj;   // capsule_segment
       const V si = (2.0 * hli) * ai, sj = (2.0 * hlj) * aj;
       const SegmentParamsT<R> sp = closest_segment_params(Pi, si, Pj, sj);
@@ -485,88 +487,148 @@ CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const Tabl
   const V D = C2 - C1;
   const R rs = ri + rj;
   const R d2 = norm2(D);
-  // a candidate that is apart is decided on the squared distance, without the root
+  // a pair that is apart is decided on the squared distance, without the root
   const auto near = !(d2 >= rs * rs);
-  int touch = 0;
-  if (any(near)) {
-    const R dist = sqrt(d2);
-    const R overlap = rs - dist;
-    const auto t = near & (overlap > R(0));
-    touch = bits(t) & live;
-    if (touch) {
-      V nrm = D / dist;
-      // axes that meet (or concentric spheres): contact_of_closest's normal, lane by lane
-      const auto meet = !(dist > 1e-14 * rs);
-      if (any(meet)) {
-        Vec3 nl[W];
-        for (int l = 0; l < W; ++l)
-          nl[l] = lane(meet, l) ? contact_of_closest(lane_of<W>(C1, l), lane_of<W>(C2, l), lane_of<W>(di, l),
-                                                     lane(ri, l), lane_of<W>(dj, l), lane(rj, l)).normal
-                                : lane_of<W>(nrm, l);
-        nrm = {lanes([&](int l) { return nl[l].x; }), lanes([&](int l) { return nl[l].y; }),
-               lanes([&](int l) { return nl[l].z; })};
+  if (!any(near)) return 0;
+  const R dist = sqrt(d2);
+  const R overlap = rs - dist;
+  const auto t = near & (overlap > R(0));
+  const int touch = bits(t) & live;
+  if (!touch) return 0;
+  V nrm = D / dist;
+  // axes that meet (or concentric spheres): contact_of_closest's normal, lane by lane
+  const auto meet = !(dist > 1e-14 * rs);
+  if (any(meet)) {
+    Vec3 nl[W];
+    for (int l = 0; l < W; ++l)
+      nl[l] = lane(meet, l) ? contact_of_closest(lane_of<W>(C1, l), lane_of<W>(C2, l), lane_of<W>(di, l),
+                                                 lane(ri, l), lane_of<W>(dj, l), lane(rj, l)).normal
+                            : lane_of<W>(nrm, l);
+    nrm = {lanes([&](int l) { return nl[l].x; }), lanes([&](int l) { return nl[l].y; }),
+           lanes([&](int l) { return nl[l].z; })};
+  }
+  const V point = C1 + (ri - 0.5 * overlap) * nrm;
+  const V ai = point - xi, aj = point - xj;
+  V vi, wi, vj, wj;
+  fetch.motion(vi, wi, vj, wj);
+  const V vrel = (vi + cross(wi, ai)) - (vj + cross(wj, aj));
+  R Rstar, mstar;
+  fetch.reduced(Rstar, mstar);
+  ContactLawParams<R> cp;
+  R mu_r;
+  fetch.params(cp, mu_r);
+  V sh = fetch.shear();
+  R fnh = 0.0;
+  const V F = Law::force(cp, Rstar, mstar, overlap, nrm, vrel, dt, sh, fnh);
+  V Ti = cross(ai, F), Tj = cross(aj, -F);
+  const auto roll = mu_r > R(0);
+  if (any(roll)) {
+    Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm(ai), wi), Ti);
+    Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm(aj), wj), Tj);
+  }
+  out = {F, Ti, Tj, sh};
+  return touch;
+}
+
+/// The contact parameters of W pairs of particles I[l], J[l] (contact_lanes' fetch.params):
+/// one set for all lanes (one material pair in one world, the usual case) broadcast, and
+/// one set for every pair (TableView::uniform, a table of one set included) not looked up.
+template <int W>
+CULM_INLINE void contact_params_of(const ParticleView& p, const TableView& tab, const int* I, const int* J,
+                                   ContactLawParams<math::Real<W>>& cp, math::Real<W>& mu_r) {
+  const auto lanes = [&](auto f) { return math::from_lanes<W>(f); };
+  const ContactParams* pl[W];
+  bool one_set = true;
+  if (tab.uniform) pl[0] = tab.uniform;
+  else
+    for (int l = 0; l < W; ++l) {
+      pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
+      one_set = one_set && pl[l] == pl[0];
+    }
+  if (one_set) {
+    const ContactParams& q0 = *pl[0];
+    cp = {q0.Estar, q0.Gstar, q0.beta, q0.mu_s, q0.kt_kn};
+    mu_r = q0.mu_r;
+  } else {
+    cp = {lanes([&](int l) { return pl[l]->Estar; }), lanes([&](int l) { return pl[l]->Gstar; }),
+          lanes([&](int l) { return pl[l]->beta; }), lanes([&](int l) { return pl[l]->mu_s; }),
+          lanes([&](int l) { return pl[l]->kt_kn; })};
+    mu_r = lanes([&](int l) { return pl[l]->mu_r; });
+  }
+}
+
+/// W candidate pairs at once (W = 1: one pair, R = double), the pairs k[0..W) (any
+/// pairs; the lanes of live, a bit each, are stored, the others are computed only; run:
+/// the W pairs k[0].. are consecutive and all live, and a batch with a touching pair stores
+/// every lane's loads and history whole, zero where apart, as a pair found apart is
+/// cleared): contact_lanes with the particles' state gathered, the loads and history
+/// stored. Each lane computes what its pair alone would, bit for bit, whichever pairs share
+/// its batch (tests/test_hertz.cpp compares widths). A batch with no touching pair does not
+/// load the velocities. Capsules: c.capsules (a separate copy for beds of spheres, which
+/// keep no segment values in registers).
+template <class Law, int W, bool Capsules>
+CULM_INLINE void pair_lanes(const ParticleView& p, const PairView& c, const TableView& tab, double dt, const Index* k,
+                            int live, bool run = false) {
+  using R = math::Real<W>;
+  using V = math::Vec3T<R>;
+  using namespace math;
+  int I[W], J[W];
+  for (int l = 0; l < W; ++l) {
+    I[l] = c.i(k[l]);
+    J[l] = c.j(k[l]);
+  }
+  const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
+  const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
+  struct Fetch {
+    const ParticleView& p;
+    const PairView& c;
+    const TableView& tab;
+    const int *I, *J;
+    const Index* k;
+    CULM_INLINE void segments(R& hli, R& hlj, V& ai, V& aj) const {
+      hli = gather_lanes<W>(p.hl, I);
+      hlj = gather_lanes<W>(p.hl, J);
+      if (any((hli > R(0.0)) | (hlj > R(0.0)))) {
+        ai = gather_lanes<W>(p.axis, I);
+        aj = gather_lanes<W>(p.axis, J);
       }
-      const V point = C1 + (ri - 0.5 * overlap) * nrm;
-      const V ai = point - xi, aj = point - xj;
-      const V wi = gather_lanes<W>(p.w, I), wj = gather_lanes<W>(p.w, J);
-      const V vrel = (gather_lanes<W>(p.v, I) + cross(wi, ai)) - (gather_lanes<W>(p.v, J) + cross(wj, aj));
-      // R* = ri rj / (ri + rj) and m* = mi mj / (mi + mj) with one division
-      const R mi = gather_lanes<W>(p.mass, I), mj = gather_lanes<W>(p.mass, J), msum = mi + mj;
-      const R inv = 1.0 / (rs * msum);
-      const R Rstar = ri * rj * msum * inv, mstar = mi * mj * rs * inv;
-      // each lane's parameters, read once; one set for all lanes (one material pair in
-      // one world, the usual case) broadcast, and one set for every pair
-      // (TableView::uniform, a table of one set included) not looked up
-      const ContactParams* pl[W];
-      bool one_set = true;
-      if (tab.uniform) pl[0] = tab.uniform;
-      else
-        for (int l = 0; l < W; ++l) {
-          pl[l] = &tab.at(p.world(I[l]), p.type(I[l]), p.type(J[l]));
-          one_set = one_set && pl[l] == pl[0];
-        }
-      ContactLawParams<R> cp;
-      R mu_r;
-      if (one_set) {
-        const ContactParams& q0 = *pl[0];
-        cp = {q0.Estar, q0.Gstar, q0.beta, q0.mu_s, q0.kt_kn};
-        mu_r = q0.mu_r;
-      } else {
-        cp = {lanes([&](int l) { return pl[l]->Estar; }), lanes([&](int l) { return pl[l]->Gstar; }),
-              lanes([&](int l) { return pl[l]->beta; }), lanes([&](int l) { return pl[l]->mu_s; }),
-              lanes([&](int l) { return pl[l]->kt_kn; })};
-        mu_r = lanes([&](int l) { return pl[l]->mu_r; });
-      }
-      V sh = gather_lanes<W>(c.shear, k);
-      R fnh = 0.0;
-      const V F = Law::force(cp, Rstar, mstar, overlap, nrm, vrel, dt, sh, fnh);
-      V Ti = cross(ai, F), Tj = cross(aj, -F);
-      const auto roll = mu_r > R(0);
-      if (any(roll)) {
-        Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm(ai), wi), Ti);
-        Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm(aj), wj), Tj);
-      }
-      if (run) {
-        // whole vectors: the lanes apart get zero loads and history (clear_pair's values)
-        const auto on = lanes([&](int l) { return (touch >> l & 1) ? 1.0 : 0.0; }) != R(0.0);
-        const V zero{};
-        store_lanes<W>(c.shear, k[0], select(on, sh, zero));
-        store_lanes<W>(c.F, k[0], select(on, F, zero));
-        store_lanes<W>(c.Ti, k[0], select(on, Ti, zero));
-        store_lanes<W>(c.Tj, k[0], select(on, Tj, zero));
-        for (int l = 0; l < W; ++l) c.touching(k[0] + l) = static_cast<unsigned char>(touch >> l & 1);
-        return;
-      }
-      for (int l = 0; l < W; ++l) {
-        if (!(touch >> l & 1)) continue;
-        const Index m = k[l];
-        c.touching(m) = 1;
-        c.shear(m) = lane_of<W>(sh, l);
-        Vec3& Fm = c.F(m);   // component by component (see compute_pair_contacts)
-        Fm.x = lane(F.x, l); Fm.y = lane(F.y, l); Fm.z = lane(F.z, l);
-        c.Ti(m) = lane_of<W>(Ti, l);
-        c.Tj(m) = lane_of<W>(Tj, l);
-      }
+    }
+    CULM_INLINE void motion(V& vi, V& wi, V& vj, V& wj) const {
+      wi = gather_lanes<W>(p.w, I);
+      wj = gather_lanes<W>(p.w, J);
+      vi = gather_lanes<W>(p.v, I);
+      vj = gather_lanes<W>(p.v, J);
+    }
+    const R &ri, &rj;
+    CULM_INLINE void reduced(R& Rstar, R& mstar) const {
+      reduced_radius_mass(ri, rj, gather_lanes<W>(p.mass, I), gather_lanes<W>(p.mass, J), Rstar, mstar);
+    }
+    CULM_INLINE void params(ContactLawParams<R>& cp, R& mu_r) const { contact_params_of<W>(p, tab, I, J, cp, mu_r); }
+    CULM_INLINE V shear() const { return gather_lanes<W>(c.shear, k); }
+  };
+  ContactLoadsT<R> o;
+  const int touch = contact_lanes<Law, W, Capsules>(xi, xj, ri, rj, dt, live, Fetch{p, c, tab, I, J, k, ri, rj}, o);
+  if (touch) {
+    if (run) {
+      // whole vectors: the lanes apart get zero loads and history (clear_pair's values)
+      const auto on = from_lanes<W>([&](int l) { return (touch >> l & 1) ? 1.0 : 0.0; }) != R(0.0);
+      const V zero{};
+      store_lanes<W>(c.shear, k[0], select(on, o.shear, zero));
+      store_lanes<W>(c.F, k[0], select(on, o.F, zero));
+      store_lanes<W>(c.Ti, k[0], select(on, o.Ti, zero));
+      store_lanes<W>(c.Tj, k[0], select(on, o.Tj, zero));
+      for (int l = 0; l < W; ++l) c.touching(k[0] + l) = static_cast<unsigned char>(touch >> l & 1);
+      return;
+    }
+    for (int l = 0; l < W; ++l) {
+      if (!(touch >> l & 1)) continue;
+      const Index m = k[l];
+      c.touching(m) = 1;
+      c.shear(m) = lane_of<W>(o.shear, l);
+      Vec3& Fm = c.F(m);   // component by component (see compute_pair_contacts)
+      Fm.x = lane(o.F.x, l); Fm.y = lane(o.F.y, l); Fm.z = lane(o.F.z, l);
+      c.Ti(m) = lane_of<W>(o.Ti, l);
+      c.Tj(m) = lane_of<W>(o.Tj, l);
     }
   }
   for (int l = 0; l < W; ++l) {
@@ -626,10 +688,17 @@ void compute_pair_contacts(const ParticleView& p, const PairView& c, const Table
 struct BondOptions {
   bool moment_feedback = true;
   double damping = 0;
+  /// The bonded pairs' Hertz-Mindlin contacts (EDEM's overlay, `bonded_contacts`), computed
+  /// with the bonds: an intact bond's pair is kept out of the contact search, its contact's
+  /// loads are added to the bond's and its history lives with the bond (BondView).
+  bool contacts = false;
+  bool capsules = true;     ///< some particle has a straight part (PairView::capsules)
+  bool contacts_only = false;   ///< the contacts alone, the bonds' state untouched and their loads left out (t = 0)
+  TableView tab;            ///< the contacts' parameters
 };
 
 /// One batch of W bonds of compute_bonds (below).
-template <class Law, int W>
+template <class Law, int W, class ContactLaw = HertzMindlinLaw>
 CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index batch,
                             int& broke) {
   using R = math::Real<W>;
@@ -644,7 +713,15 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     J[l] = b.j(k[l]);
     if (batch * W + l < b.n && b.status(k[l]) == kBondIntact) live |= 1 << l;
   }
-  if (live == 0) return;
+  if (live == 0) {
+    // a broken bond's contact history went to its pair at the build after the break
+    if (opt.contacts) {
+      const Index k0 = batch * W;
+      store_lanes<W>(b.contact_shear, k0, math::Vec3T<R>{});
+      for (int l = 0; l < W; ++l) b.contact_touching(k0 + l) = 0;
+    }
+    return;
+  }
   // each field's lanes in registers (from_lanes); one set for all lanes (the usual case:
   // a bond's set comes from its type pair) is broadcast
   const auto lanes = [&](auto f) { return from_lanes<W>(f); };
@@ -703,29 +780,116 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   const V xi = gather_lanes<W>(p.x, I), xj = gather_lanes<W>(p.x, J);
   // anchors at the centres (spheres; bond_geometry's x + 0 axis is x): no axis to read
   const bool centred = !any((si_anchor != R(0)) | (sj_anchor != R(0)));
-  const BondGeomT<R> g =
-      centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
-              : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
-                              gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
-  BondLoadsT<R> out;
-  const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
-                              gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
-                              opt.damping, sm, sI, out);
-  // lanes that update: intact before and after this step; the others keep their state,
-  // and their loads are zero (a bond broken now, or before)
-  const auto failed = st.tension | st.shear;
-  const auto ok = (lanes([&](int l) { return (live >> l & 1) ? 1.0 : 0.0; }) != R(0.0)) & !failed;
-  store_run<W>(sb.fn + slot, select(ok, s.fn, before.fn));
-  store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
-  put3(sb.ft, select(ok, s.ft, before.ft));
-  put3(sb.mt, select(ok, s.mt, before.mt));
-  store_lanes<W>(b.F, k0, select(ok, out.force_i, V{}));
-  store_lanes<W>(b.Ti, k0, select(ok, out.torque_i, V{}));
-  store_lanes<W>(b.Tj, k0, select(ok, out.torque_j, V{}));
+  if (!opt.contacts) {
+    // bonds alone (the registers hold no contact's values)
+    const BondGeomT<R> g =
+        centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
+                : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
+                                gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
+    BondLoadsT<R> out;
+    const auto st = Law::update(bp, s, g, xi, gather_lanes<W>(p.v, I), gather_lanes<W>(p.w, I), xj,
+                                gather_lanes<W>(p.v, J), gather_lanes<W>(p.w, J), dt, opt.moment_feedback,
+                                opt.damping, sm, sI, out);
+    // lanes that update: intact before and after this step; the others keep their state,
+    // and their loads are zero (a bond broken now, or before)
+    const auto failed = st.tension | st.shear;
+    const auto ok = (lanes([&](int l) { return (live >> l & 1) ? 1.0 : 0.0; }) != R(0.0)) & !failed;
+    store_run<W>(sb.fn + slot, select(ok, s.fn, before.fn));
+    store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
+    put3(sb.ft, select(ok, s.ft, before.ft));
+    put3(sb.mt, select(ok, s.mt, before.mt));
+    store_lanes<W>(b.F, k0, select(ok, out.force_i, V{}));
+    store_lanes<W>(b.Ti, k0, select(ok, out.torque_i, V{}));
+    store_lanes<W>(b.Tj, k0, select(ok, out.torque_j, V{}));
+    if (any(failed)) {
+      for (int l = 0; l < W; ++l) {
+        if (!(live >> l & 1) || !lane(failed, l)) continue;
+        b.status(k[l]) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
+        broke = 1;
+      }
+    }
+    return;
+  }
+  // with the contacts: the radii, velocities and axes read once for the bond and its contact
+  const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
+  const V vi = gather_lanes<W>(p.v, I), wi = gather_lanes<W>(p.w, I);
+  const V vj = gather_lanes<W>(p.v, J), wj = gather_lanes<W>(p.w, J);
+  const bool axes = !centred || opt.capsules;
+  V axi, axj;
+  if (axes) {
+    axi = gather_lanes<W>(p.axis, I);
+    axj = gather_lanes<W>(p.axis, J);
+  }
+  const auto live_lanes = lanes([&](int l) { return (live >> l & 1) ? 1.0 : 0.0; }) != R(0.0);
+  V Fb{}, Tbi{}, Tbj{};
+  using Mask = std::remove_cv_t<decltype(live_lanes)>;
+  Mask failed = live_lanes & !live_lanes, tension = failed;
+  if (!opt.contacts_only) {
+    const BondGeomT<R> g = centred ? bond_geometry(xi, V{}, R(0), ri, xj, V{}, R(0), rj)
+                                   : bond_geometry(xi, axi, si_anchor, ri, xj, axj, sj_anchor, rj);
+    BondLoadsT<R> out;
+    const auto st =
+        Law::update(bp, s, g, xi, vi, wi, xj, vj, wj, dt, opt.moment_feedback, opt.damping, sm, sI, out);
+    // lanes that update: intact before and after this step; the others keep their state,
+    // and their loads are zero (a bond broken now, or before)
+    failed = st.tension | st.shear;
+    tension = st.tension;
+    const auto ok = live_lanes & !failed;
+    store_run<W>(sb.fn + slot, select(ok, s.fn, before.fn));
+    store_run<W>(sb.mn + slot, select(ok, s.mn, before.mn));
+    put3(sb.ft, select(ok, s.ft, before.ft));
+    put3(sb.mt, select(ok, s.mt, before.mt));
+    Fb = select(ok, out.force_i, V{});
+    Tbi = select(ok, out.torque_i, V{});
+    Tbj = select(ok, out.torque_j, V{});
+  }
+  {
+    // the bonded pair's contact, on the state read for the bond (a bond that breaks now
+    // included: its pair joins the contact search at the next step, with this history)
+    // (the contact's constants per bond, BondView::contact_const, whole batches at a time)
+    struct Fetch {
+      const ParticleView& p;
+      const BondView& b;
+      const TableView& tab;
+      const int *I, *J;
+      const Index* k;
+      const V &axi, &axj, &vi, &wi, &vj, &wj;
+      Index k0;
+      bool whole;
+      CULM_INLINE R per_bond(int f) const {
+        return whole ? load_run<W>(&b.contact_const(contact_const_at(k0, f)))
+                     : from_lanes<W>([&](int l) { return b.contact_const(contact_const_at(k[l], f)); });
+      }
+      CULM_INLINE void segments(R& hli, R& hlj, V& ai, V& aj) const {
+        hli = per_bond(0); hlj = per_bond(1); ai = axi; aj = axj;
+      }
+      CULM_INLINE void motion(V& vi_, V& wi_, V& vj_, V& wj_) const { vi_ = vi; wi_ = wi; vj_ = vj; wj_ = wj; }
+      CULM_INLINE void reduced(R& Rstar, R& mstar) const { Rstar = per_bond(2); mstar = per_bond(3); }
+      CULM_INLINE void params(ContactLawParams<R>& cp, R& mu_r) const { contact_params_of<W>(p, tab, I, J, cp, mu_r); }
+      CULM_INLINE V shear() const { return load_lanes<W>(b.contact_shear, k0); }
+    };
+    const Fetch fetch{p, b, opt.tab, I, J, k, axi, axj, vi, wi, vj, wj, k0, whole};
+    ContactLoadsT<R> c;
+    const int touch = opt.capsules ? contact_lanes<ContactLaw, W, true>(xi, xj, ri, rj, dt, live, fetch, c)
+                                   : contact_lanes<ContactLaw, W, false>(xi, xj, ri, rj, dt, live, fetch, c);
+    if (touch) {
+      const auto on = lanes([&](int l) { return (touch >> l & 1) ? 1.0 : 0.0; }) != R(0.0);
+      Fb += select(on, c.F, V{});
+      Tbi += select(on, c.Ti, V{});
+      Tbj += select(on, c.Tj, V{});
+      store_lanes<W>(b.contact_shear, k0, select(on, c.shear, V{}));
+    } else {
+      store_lanes<W>(b.contact_shear, k0, V{});
+    }
+    for (int l = 0; l < W; ++l) b.contact_touching(k0 + l) = static_cast<unsigned char>(touch >> l & 1);
+  }
+  store_lanes<W>(b.F, k0, Fb);
+  store_lanes<W>(b.Ti, k0, Tbi);
+  store_lanes<W>(b.Tj, k0, Tbj);
   if (any(failed)) {
     for (int l = 0; l < W; ++l) {
       if (!(live >> l & 1) || !lane(failed, l)) continue;
-      b.status(k[l]) = lane(st.tension, l) ? kBondBrokenTension : kBondBrokenShear;
+      b.status(k[l]) = lane(tension, l) ? kBondBrokenTension : kBondBrokenShear;
       broke = 1;
     }
   }

@@ -88,6 +88,14 @@ struct BondView {
   Span<unsigned char> status;
   Span<Vec3> F, Ti, Tj;   ///< force on i (j gets -F), torques on i and on j about their centres (whole blocks)
   Span<double> sqrt_mstar, sqrt_istar;   ///< of each bond's pair, for the dashpot (empty without)
+  /// The bonded pairs' contacts (BondOptions::contacts; whole blocks): tangential history,
+  /// and 1 where the pair touched at the last step.
+  Span<Vec3> contact_shear;
+  Span<unsigned char> contact_touching;
+  /// The contacts' constants, four a bond in blocks of kBondBlock bonds (contact_const_at):
+  /// the two half lengths, R* and m* (reduced_radius_mass; the particles' sizes and masses
+  /// do not change).
+  Span<double> contact_const;
   /// Whether some bond's anchor lies off its element's centre; without, every anchor is 0
   /// and the kernel reads none of them.
   bool anchored = true;
@@ -95,6 +103,12 @@ struct BondView {
   /// bond's set index (each is 0).
   bool several_sets = true;
 };
+
+/// Where BondView::contact_const holds field f (0: hl_i, 1: hl_j, 2: R*, 3: m*) of bond k:
+/// each field of a block's bonds side by side, as their state.
+CULM_INLINE Index contact_const_at(Index k, int f) {
+  return (k / kBondBlock) * (4 * kBondBlock) + f * kBondBlock + k % kBondBlock;
+}
 
 /// Prescribed-motion geometry as the kernels see it at the current step.
 struct GeomDesc {

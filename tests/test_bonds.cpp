@@ -662,14 +662,17 @@ TEST_CASE("no bond breaks while a stalk sample settles on two supports, at the c
 }
 
 TEST_CASE("bonded_contacts: an overlapping bonded pair feels Hertz F_n = 4/3 E* sqrt(R*) d^1.5 (SPEC 2, to 1e-9) "
-          "beside its bond when on (EDEM), only its bond when off (Yade, LAMMPS BPM), and the contact from "
-          "the step after the bond breaks",
+          "beside its bond when on (EDEM: computed with the bond) and only its bond when off (Yade, LAMMPS BPM). "
+          "Its pair is no candidate while the bond holds and joins the contact search the step after the bond "
+          "breaks - when on with the contact's tangential history: its loads are then bitwise those of a pair "
+          "that never had a bond",
           "[bonds]") {
   const double E = 4e9, nu = 0.3, ri = 1.0e-3, rj = 0.8e-3, delta = 2e-6;
   const double Estar = E / (2 * (1 - nu * nu)), Rstar = ri * rj / (ri + rj);
   const double Fhertz = 4.0 / 3.0 * Estar * std::sqrt(Rstar) * std::pow(delta, 1.5);
   const Vec3 n = unit(Vec3{1, 2, 2});
   const Vec3 t = unit(culm::math::any_perpendicular(n));
+  const auto same_vec = [](const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; };
   for (bool on : {true, false}) {
     SECTION(on ? "bonded_contacts = true" : "bonded_contacts = false") {
       Simulation sim;
@@ -680,23 +683,47 @@ TEST_CASE("bonded_contacts: an overlapping bonded pair feels Hertz F_n = 4/3 E* 
       setup_tables(sim, bond_params(Sn, St, 1e30, 0.5 * St * u * dt, 1.0), 1, E, nu);
       sim.settings.bonded_contacts = on;
       sim.settings.dt = dt;
-      add_element(sim, Vec3{0, 0, 0}, ri, 0, Vec3{0, 0, 1}, true);
-      add_element(sim, (ri + rj - delta) * n, rj, 0, Vec3{0, 0, 1}, true);
+      // the same pair without a bond: the contact alone from the start
+      Simulation free;
+      setup_tables(free, bond_params(Sn, St, 1e30, 0.5 * St * u * dt, 1.0), 1, E, nu);
+      free.settings.dt = dt;
+      for (Simulation* s : {&sim, &free}) {
+        add_element(*s, Vec3{0, 0, 0}, ri, 0, Vec3{0, 0, 1}, true);
+        add_element(*s, (ri + rj - delta) * n, rj, 0, Vec3{0, 0, 1}, true);
+      }
       REQUIRE(sim.create_bonds_by_contact(1.1) == 1);
-      sim.initialize();
-      set_motion(sim, 1, u * t, Vec3{});
-      CHECK(sim.candidate_pairs() == (on ? 1 : 0));
+      for (Simulation* s : {&sim, &free}) {
+        s->initialize();
+        set_motion(*s, 1, u * t, Vec3{});
+      }
+      CHECK(sim.candidate_pairs() == 0);
       sim.step();
+      free.step();
       sim.particles.to_host();
+      free.particles.to_host();
       sim.bonds.to_host();
       REQUIRE(sim.bonds.status[0] == K::kBondBrokenShear);
       const double fn1 = -dot(sim.particles.f[0], n);   // the normal force on i points away from j
-      if (on) CHECK(fn1 == Approx(Fhertz).epsilon(1e-9));
-      else CHECK(norm(sim.particles.f[0]) == 0.0);
+      if (on) {
+        CHECK(fn1 == Approx(Fhertz).epsilon(1e-9));
+        CHECK(sim.touching_pairs() == 1);   // the bonded pair's contact
+        // the bond breaks in this step: its loads are zero, the contact's are the pair's
+        CHECK(same_vec(sim.particles.f[0], free.particles.f[0]));
+      } else {
+        CHECK(norm(sim.particles.f[0]) == 0.0);
+        CHECK(sim.touching_pairs() == 0);
+      }
       sim.step();
+      free.step();
       sim.particles.to_host();
+      free.particles.to_host();
       CHECK(sim.candidate_pairs() == 1);
       CHECK(-dot(sim.particles.f[0], n) == Approx(Fhertz).epsilon(1e-9));
+      const Vec3 ft = sim.particles.f[0] - dot(sim.particles.f[0], n) * n;
+      CHECK(norm(ft) > 1e-6 * Fhertz);   // the slide loads the contact in shear
+      // on: the contact's history went on with the pair; off: the pair's starts at zero
+      if (on) CHECK(same_vec(sim.particles.f[0], free.particles.f[0]));
+      else CHECK(!same_vec(sim.particles.f[0], free.particles.f[0]));
     }
   }
 }
@@ -707,8 +734,8 @@ TEST_CASE("bonded_contacts: an overlapping bonded pair feels Hertz F_n = 4/3 E* 
 namespace {
 struct BondSnapshot {
   std::vector<K::BondState> state;
-  std::vector<unsigned char> status;
-  std::vector<Vec3> F, Ti, Tj;
+  std::vector<unsigned char> status, touching;
+  std::vector<Vec3> F, Ti, Tj, shear;
 };
 BondSnapshot snapshot(Simulation& sim) {
   auto& B = sim.bonds;
@@ -718,6 +745,7 @@ BondSnapshot snapshot(Simulation& sim) {
     s.state.push_back(B.state_of(k));
     s.status.push_back(B.status[k]);
     s.F.push_back(B.force_of(k)); s.Ti.push_back(B.torque_i_of(k)); s.Tj.push_back(B.torque_j_of(k));
+    s.shear.push_back(B.contact_shear[k]); s.touching.push_back(B.contact_touching[k]);
   }
   return s;
 }
@@ -726,6 +754,7 @@ void restore(Simulation& sim, const BondSnapshot& s) {
   for (Index k = 0; k < B.size(); ++k) {
     B.set_state(k, s.state[k]); B.status[k] = s.status[k];
     B.set_loads(k, s.F[k], s.Ti[k], s.Tj[k]);
+    B.contact_shear[k] = s.shear[k]; B.contact_touching[k] = s.touching[k];
   }
   B.to_device();
 }
@@ -734,14 +763,19 @@ using culm::test::same_bits;
 template <int W>
 BondSnapshot bonds_at_width(Simulation& sim, const BondSnapshot& s, double damping, bool& broke) {
   restore(sim, s);
-  const K::BondOptions opt{true, damping};
+  // the settings' options: the bonded pairs' contacts on, as by default
+  K::BondOptions opt = sim.bond_options(sim.table_view());
+  REQUIRE(opt.contacts);
+  opt.damping = damping;
   broke = K::compute_bonds<K::BondV2Law, W>(sim.particles.view(), sim.bonds.view(), sim.settings.dt, opt);
   return snapshot(sim);
 }
 }  // namespace
 
-// Loads, stored state, tension and shear failures, a broken bond left alone.
-TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's results bit for bit", "[bonds]") {
+// Loads, stored state, tension and shear failures, a broken bond left alone, the bonded
+// pairs' contacts (bonded_contacts) and their history.
+TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's results bit for bit - their contacts included",
+          "[bonds]") {
   for (const double damping : {0.0, 0.3}) {
     SECTION(damping > 0 ? "with bond dashpots" : "without dashpots") {
       Simulation sim;
@@ -750,8 +784,14 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       // 14 capsules in a line: 13 bonds, a count no width divides, so every width has a
       // part-filled last batch
       const int N = 14;
-      const double r = 1e-3, len = 8e-3, pitch = len + 0.06 * 2 * r;
-      for (int k = 0; k < N; ++k) add_element(sim, Vec3{k * pitch, 0, 0}, r, len, Vec3{1, 0.01 * (k % 2), 0});
+      // tip to tip, apart by 0.12 r, or every third pair overlapping by 0.03 r: the bonded
+      // pairs' contacts touch in some lanes of a batch (all of them at width 1)
+      const double r = 1e-3, len = 8e-3;
+      double at = 0;
+      for (int k = 0; k < N; ++k) {
+        add_element(sim, Vec3{at, 0, 0}, r, len, Vec3{1, 0.01 * (k % 2), 0});
+        at += len + (k % 3 == 0 ? -0.015 : 0.06) * 2 * r;
+      }
       REQUIRE(sim.create_bonds_by_contact(1.1) == N - 1);
       std::mt19937 rng(7);
       std::uniform_real_distribution<double> u(-1, 1);
@@ -782,6 +822,9 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
       double loads = 0;
       for (const Vec3& f : one.F) loads += norm(f);
       CHECK(loads > 0);
+      const long touched = std::count(one.touching.begin(), one.touching.end(), 1);
+      CHECK(touched >= 3);
+      CHECK(touched <= 6);
       const auto compare = [&](const BondSnapshot& w, bool broke) {
         CHECK(broke == broke1);
         CHECK(same_bits(w.state, one.state));
@@ -789,6 +832,8 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
         CHECK(same_bits(w.F, one.F));
         CHECK(same_bits(w.Ti, one.Ti));
         CHECK(same_bits(w.Tj, one.Tj));
+        CHECK(same_bits(w.shear, one.shear));
+        CHECK(same_bits(w.touching, one.touching));
       };
 #if CULM_HAVE_PACK
       bool b2 = false, b4 = false, b8 = false;
