@@ -86,8 +86,7 @@ void BondStore::grow(Index cap) {
   // blocks, zero-filled (the padding slots past the last bond included)
   const Index blocks = kernels::bond_blocks(cap);
   keep(state, blocks);
-  for (auto* a : {&F, &Ti, &Tj, &contact_shear}) keep(*a, blocks * kernels::kBondBlock);
-  keep(contact_touching, blocks * kernels::kBondBlock);
+  for (auto* a : {&F, &Ti, &Tj}) keep(*a, blocks * kernels::kBondBlock);
   cap_ = cap;
 }
 
@@ -107,8 +106,6 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   set_state(k, kernels::BondState{});
   status[k] = kernels::kBondIntact;
   set_loads(k, Vec3{}, Vec3{}, Vec3{});
-  contact_shear[k] = Vec3{};
-  contact_touching[k] = 0;
   return k;
 }
 
@@ -131,7 +128,18 @@ void BondStore::derive_damping(const ParticleStore& P, bool on) {
 }
 
 void BondStore::derive_contacts(const ParticleStore& P) {
-  std::vector<double> c(static_cast<std::size_t>(kernels::bond_blocks(n_) * 4 * kernels::kBondBlock), 0.0);
+  // the history and flags kept (bonds added since: zero), in whole blocks
+  const std::size_t slots = static_cast<std::size_t>(kernels::bond_blocks(n_) * kernels::kBondBlock);
+  contact_shear.to_host();
+  contact_touching.to_host();
+  std::vector<Vec3> shear = contact_shear.to_vector();
+  std::vector<unsigned char> touching = contact_touching.to_vector();
+  shear.resize(slots, Vec3{});
+  touching.resize(slots, 0);
+  contact_shear.assign(shear);
+  contact_touching.assign(touching);
+  contacts_for_ = n_;
+  std::vector<double> c(slots * 4, 0.0);
   for (Index k = 0; k < n_; ++k) {
     const int a = i[k], b = j[k];
     double Rstar, mstar;

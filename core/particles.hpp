@@ -89,11 +89,12 @@ class BondStore {
   Array<double> sqrt_mstar, sqrt_istar;
   /// The bonded pairs' Hertz-Mindlin contacts (`bonded_contacts`, computed with the bonds;
   /// padded to whole blocks): tangential history, and 1 where the pair touched at the last
-  /// step. A broken bond's history goes to its pair at the next neighbour build.
+  /// step. A broken bond's history goes to its pair at the next neighbour build. Sized by
+  /// derive_contacts before the first step with the contacts on; empty until then (and
+  /// without them).
   Array<Vec3> contact_shear;
   Array<unsigned char> contact_touching;
-  /// The contacts' constants (kernels::BondView::contact_const), derived by derive_contacts
-  /// before the first step with the contacts on; empty until then.
+  /// The contacts' constants (kernels::BondView::contact_const), from derive_contacts.
   Array<double> contact_const;
 
   Index size() const { return n_; }
@@ -116,6 +117,8 @@ class BondStore {
   /// Fill contact_const from the particles' half lengths, radii and masses, and copy it to
   /// the execution space.
   void derive_contacts(const ParticleStore& P);
+  /// Whether derive_contacts has seen every bond.
+  bool contacts_derived() const { return contacts_for_ == n_; }
   void to_device();
   void to_host();
   kernels::BondView view();
@@ -127,6 +130,7 @@ class BondStore {
   void grow(Index cap);
   Index n_ = 0, cap_ = 0;
   bool anchored_ = false;   ///< some bond's anchor is not 0
+  Index contacts_for_ = -1;  ///< the bonds derive_contacts last saw
   std::vector<kernels::BondParams> sets_;
   std::map<std::array<double, 5>, int> set_index_;
 };

@@ -961,8 +961,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   const kernels::PairView c = pair_view();
   // the dashpot's per-bond constants, derived when it is first on (settings may change between steps)
   if (settings.bond_damping > 0 && bonds.sqrt_mstar.size() != bonds.size()) bonds.derive_damping(particles, true);
-  if (settings.bonded_contacts && bonds.contact_const.size() != kernels::bond_blocks(bonds.size()) * 4 * kernels::kBondBlock)
-    bonds.derive_contacts(particles);
+  if (settings.bonded_contacts && !bonds.contacts_derived()) bonds.derive_contacts(particles);
   const kernels::BondView b = bonds.view();
   const kernels::BondOptions bo = bond_options(tab);
   constexpr double inf = std::numeric_limits<double>::infinity();
@@ -1080,7 +1079,7 @@ Index Simulation::touching_pairs() {
   touching_.to_host();
   Index c = 0;
   for (Index e = 0; e < pairs_n_; ++e) c += touching_[e];
-  if (settings.bonded_contacts && bonds.size() > 0) {
+  if (settings.bonded_contacts && bonds.contacts_derived()) {
     // the bonded pairs' contacts (a bond that broke in the last step included)
     bonds.contact_touching.to_host();
     for (Index k = 0; k < bonds.size(); ++k) c += bonds.contact_touching[k];
