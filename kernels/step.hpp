@@ -845,8 +845,8 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   }
   {
     // the bonded pair's contact, on the state read for the bond (a bond that breaks now
-    // included: its pair joins the contact search at the next step, with this history)
-    // (the contact's constants per bond, BondView::contact_const, whole batches at a time)
+    // included: its pair joins the contact search at the next step, with this history);
+    // the contact's constants per bond (BondView::contact_const), a whole batch at a time
     struct Fetch {
       const ParticleView& p;
       const BondView& b;
@@ -896,8 +896,10 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
 }
 
 /// Step 5: the incremental bond update and failure check over intact bonds, W bonds at a
-/// time (math::kLanes: in the lanes of a pack on a CPU, one per thread on a GPU): each lane
-/// computes what one bond alone would, bit for bit (tests/test_bonds.cpp compares widths).
+/// time (math::kLanes: in the lanes of a pack on a CPU, one per thread on a GPU), and with
+/// opt.contacts the bonded pairs' Hertz-Mindlin contacts (contact_lanes), whose loads join
+/// the bonds': each lane computes what one bond alone would, bit for bit
+/// (tests/test_bonds.cpp compares widths).
 /// Returns whether a bond broke in this step.
 template <class Law, int W = math::kLanes>
 bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOptions opt,
