@@ -100,13 +100,15 @@ struct HertzMindlinLaw {
     return ft - fn * n;
   }
 
-  /// EDEM standard rolling friction on one body: -mu_r Fn R_i omega_hat_i; zero where
-  /// omega or mu_r is (for one body, R = double, or in the lanes of a pack).
+  /// EDEM standard rolling friction on one body: -mu_r Fn R_i omega_hat_i, with arm2 = R_i^2
+  /// (R_i / |omega| as one root of R_i^2 / |omega|^2); zero where omega or mu_r is (for one
+  /// body, R = double, or in the lanes of a pack).
   template <class R>
-  CULM_INLINE static math::Vec3T<R> rolling_torque(R mu_r, R fn_hertz, R arm, math::Vec3T<R> omega) {
+  CULM_INLINE static math::Vec3T<R> rolling_torque(R mu_r, R fn_hertz, R arm2, math::Vec3T<R> omega) {
     using namespace math;
-    const R w = norm(omega);
-    return select((!(w < R(1e-12))) & (!(mu_r <= R(0))), (-mu_r * fn_hertz * arm / w) * omega, Vec3T<R>{});
+    const R w2 = norm2(omega);
+    return select((!(w2 < R(1e-24))) & (!(mu_r <= R(0))), (-mu_r * fn_hertz * sqrt(arm2 / w2)) * omega,
+                  Vec3T<R>{});
   }
 };
 

@@ -523,8 +523,8 @@ CULM_INLINE int contact_lanes(const math::Vec3T<math::Real<W>>& xi, const math::
   V Ti = cross(ai, F), Tj = cross(aj, -F);
   const auto roll = mu_r > R(0);
   if (any(roll)) {
-    Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm(ai), wi), Ti);
-    Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm(aj), wj), Tj);
+    Ti = select(roll, Ti + Law::rolling_torque(mu_r, fnh, norm2(ai), wi), Ti);
+    Tj = select(roll, Tj + Law::rolling_torque(mu_r, fnh, norm2(aj), wj), Tj);
   }
   out = {F, Ti, Tj, sh};
   return touch;
@@ -1099,7 +1099,7 @@ CULM_INLINE void geometry_particle(const ParticleView& p, const GeomView& gv, co
       gv.shear(slot) = sh;
       Fg += f;
       // rolling friction only where there is any (its norm and division are not free)
-      T += cp.mu_r > 0 ? cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm(arm), p.w(i)) : cross(arm, f);
+      T += cp.mu_r > 0 ? cross(arm, f) + Law::rolling_torque(cp.mu_r, fnh, norm2(arm), p.w(i)) : cross(arm, f);
     }
     gv.force(blk * gv.n + g) -= Fg;
     F += Fg;
