@@ -114,8 +114,9 @@ class BondStore {
   /// Fill (on) or release (off) sqrt_mstar, sqrt_istar from the particles' masses and
   /// transverse inertias, and copy them to the execution space.
   void derive_damping(const ParticleStore& P, bool on);
-  /// Fill contact_const from the particles' half lengths, radii and masses, and copy it to
-  /// the execution space.
+  /// Size contact_shear and contact_touching to whole blocks of the bonds (their values
+  /// kept, a bond added since zero) and fill contact_const from the particles' half
+  /// lengths, radii and masses, copied to the execution space.
   void derive_contacts(const ParticleStore& P);
   /// Whether derive_contacts has seen every bond.
   bool contacts_derived() const { return contacts_for_ == n_; }

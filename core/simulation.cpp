@@ -335,9 +335,6 @@ void Simulation::rebuild_neighbours() {
     }
     if (handover_due_) {
       // the bonds broken since the last build hand their contact's history to their pairs
-      // (a bond's i may be its pair's j: the relative velocity, and the history, change sign)
-      bonds.contact_shear.to_host();
-      bonds.status.to_host();
       // (a bond's i may be its pair's j: the relative velocity, and the history, change
       // sign), and the loads of the step they broke in, their contact's, are cleared: the
       // bond kernel passes over broken bonds

@@ -452,9 +452,10 @@ struct ContactLoadsT {
 /// the candidate pairs (pair_lanes) and the bonded pairs, whose contact the bond kernel
 /// computes beside the bond (bond_batch: EDEM's overlay of the contact on the bond). xi, xj,
 /// ri, rj: the bodies' centres and radii; the rest is asked of `fetch` only where it enters:
-/// fetch.segments(hli, hlj, ai, aj) (Capsules, where a lane holds a capsule), and where a
-/// lane of `live` touches: fetch.motion(vi, wi, vj, wj), fetch.masses(mi, mj),
-/// fetch.params(i, j, cp, mu_r) (the lanes' contact sets) and fetch.shear() (the history).
+/// fetch.segments(hli, hlj, ai, aj) (Capsules: the half lengths and axes), and where a lane
+/// of `live` touches: fetch.motion(vi, wi, vj, wj), fetch.reduced(Rstar, mstar)
+/// (reduced_radius_mass), fetch.params(cp, mu_r) (the lanes' contact sets) and
+/// fetch.shear() (the history).
 /// The closest points of the two axes (the centres of two spheres; of the axis segments
 /// where either has a straight part), the law at the contact point. Returns the lanes of
 /// live that touch, a bit each (out is set only where some lane does); each lane computes
@@ -781,7 +782,9 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   // anchors at the centres (spheres; bond_geometry's x + 0 axis is x): no axis to read
   const bool centred = !any((si_anchor != R(0)) | (sj_anchor != R(0)));
   if (!opt.contacts) {
-    // bonds alone (the registers hold no contact's values)
+    // bonds alone, as before the contacts joined the kernel: the update below written
+    // again rather than shared with the contact path, whose one form for both slowed the
+    // tubes (no contacts) to 1.07 of their time (docs/performance.md, run 50's round)
     const BondGeomT<R> g =
         centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
                 : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
