@@ -215,19 +215,20 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   // the two rings of a tip-to-tip bond). Not the whole sample's mean height, which the
   // middle sags below by up to the stroke, and not after the run, when a broken sample has
   // fallen apart.
-  std::vector<unsigned char> seen(static_cast<std::size_t>(sim.bonds.size()), 0);
+  std::vector<unsigned char> seen(static_cast<std::size_t>(sim.bonds.size()), 0);   // by bond number
+  const auto seen_at = [&](Index k) -> unsigned char& { return seen[static_cast<std::size_t>(sim.bonds.number(k))]; };
   sim.bonds.to_host();  // parameters and types, for the utilisation at each curve sample
   std::vector<BondUtilisation> peak;
   auto note_breaks = [&]() {
     sim.bonds.status.to_host();
     bool fresh = false;
-    for (Index k = 0; k < sim.bonds.size() && !fresh; ++k) fresh = sim.bonds.status[k] != kernels::kBondIntact && !seen[k];
+    for (Index k = 0; k < sim.bonds.size() && !fresh; ++k) fresh = sim.bonds.status[k] != kernels::kBondIntact && !seen_at(k);
     if (!fresh) return;
     sim.particles.x.to_host();
     const double reach = 0.75 * setup.geometry.element_length;
     for (Index k = 0; k < sim.bonds.size(); ++k) {
-      if (sim.bonds.status[k] == kernels::kBondIntact || seen[k]) continue;
-      seen[k] = 1;
+      if (sim.bonds.status[k] == kernels::kBondIntact || seen_at(k)) continue;
+      seen_at(k) = 1;
       const Vec3 mid = 0.5 * (sim.particles.x[sim.bonds.i[k]] + sim.particles.x[sim.bonds.j[k]]);
       double zsum = 0;
       Index n = 0;

@@ -1,5 +1,7 @@
 #include "core/particles.hpp"
 
+#include <stdexcept>
+
 #include "kernels/integrator.hpp"
 
 namespace culm {
@@ -106,7 +108,39 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   set_state(k, kernels::BondState{});
   status[k] = kernels::kBondIntact;
   set_loads(k, Vec3{}, Vec3{}, Vec3{});
+  number_.push_back(k);
   return k;
+}
+
+void BondStore::reorder(const std::vector<Index>& order) {
+  if (static_cast<Index>(order.size()) != n_) throw std::invalid_argument("culm: a bond order must hold every bond");
+  to_host();
+  // slot s takes what slot order[s] held; past the bonds (capacity, padding) nothing moves
+  const auto permute = [&](auto& a) {
+    if (a.size() < n_) return;   // not sized (the dashpot's or contacts' arrays before their first step)
+    auto v = a.to_vector();
+    const auto old = v;
+    for (Index s = 0; s < n_; ++s) v[static_cast<std::size_t>(s)] = old[static_cast<std::size_t>(order[s])];
+    a.assign(v);
+  };
+  for (auto* a : {&i, &j, &type, &param}) permute(*a);
+  permute(anchor_i); permute(anchor_j); permute(status);
+  permute(F); permute(Ti); permute(Tj);
+  permute(sqrt_mstar); permute(sqrt_istar);
+  permute(contact_shear); permute(contact_touching);
+  std::vector<kernels::BondState> st(static_cast<std::size_t>(n_));
+  for (Index s = 0; s < n_; ++s) st[s] = state_of(order[s]);
+  for (Index s = 0; s < n_; ++s) set_state(s, st[s]);
+  state.to_device();
+  if (contact_const.size() >= kernels::contact_const_at(n_ - 1, 3) + 1) {
+    std::vector<double> c = contact_const.to_vector();
+    const std::vector<double> old = c;
+    for (Index s = 0; s < n_; ++s)
+      for (int f = 0; f < 4; ++f) c[kernels::contact_const_at(s, f)] = old[kernels::contact_const_at(order[s], f)];
+    contact_const.assign(c);
+  }
+  const std::vector<BondIndex> num = number_;
+  for (Index s = 0; s < n_; ++s) number_[s] = num[order[s]];
 }
 
 Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {
@@ -184,7 +218,8 @@ std::size_t BondStore::bytes() const {
   return i.bytes() + j.bytes() + type.bytes() + anchor_i.bytes() + anchor_j.bytes() + param.bytes() +
          sets_.size() * sizeof(kernels::BondParams) +
          state.bytes() + status.bytes() + F.bytes() + Ti.bytes() + Tj.bytes() + sqrt_mstar.bytes() +
-         sqrt_istar.bytes() + contact_shear.bytes() + contact_touching.bytes() + contact_const.bytes();
+         sqrt_istar.bytes() + contact_shear.bytes() + contact_touching.bytes() + contact_const.bytes() +
+         number_.size() * sizeof(BondIndex);
 }
 
 void BondStore::count(Index& intact, Index& tension, Index& shear) {

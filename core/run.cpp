@@ -50,10 +50,14 @@ output::StaticData static_data(Simulation& sim) {
     d.length.push_back(P.hl[k] > 0 ? P.length(k) : 0.0);
   }
   BondStore& B = sim.bonds;
+  // the bonds by number (their slots may have been reordered: BondStore::reorder)
+  d.bond_pairs.resize(2 * static_cast<std::size_t>(B.size()));
+  d.bond_type.resize(static_cast<std::size_t>(B.size()));
   for (Index k = 0; k < B.size(); ++k) {
-    d.bond_pairs.push_back(B.i[k]);
-    d.bond_pairs.push_back(B.j[k]);
-    d.bond_type.push_back(B.type[k]);
+    const auto m = static_cast<std::size_t>(B.number(k));
+    d.bond_pairs[2 * m] = B.i[k];
+    d.bond_pairs[2 * m + 1] = B.j[k];
+    d.bond_type[m] = B.type[k];
   }
   d.type_names = type_names(sim);
   return d;
@@ -76,7 +80,8 @@ void write_frame(output::ResultWriter& w, Simulation& sim) {
     quat[4 * k] = q.w; quat[4 * k + 1] = q.x; quat[4 * k + 2] = q.y; quat[4 * k + 3] = q.z;
   }
   std::vector<std::uint8_t> intact(static_cast<std::size_t>(sim.bonds.size()));
-  for (Index k = 0; k < sim.bonds.size(); ++k) intact[k] = sim.bonds.status[k] == kernels::kBondIntact ? 1 : 0;
+  for (Index k = 0; k < sim.bonds.size(); ++k)
+    intact[static_cast<std::size_t>(sim.bonds.number(k))] = sim.bonds.status[k] == kernels::kBondIntact ? 1 : 0;
   output::Frame f;
   f.step = sim.step_count();
   f.time = sim.time();

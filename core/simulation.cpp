@@ -1,10 +1,12 @@
 #include "core/simulation.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <exception>
 #include <limits>
+#include <numeric>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -272,9 +274,68 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
 }
 }  // namespace
 
+void Simulation::order_bonds() {
+  // The bond kernel computes a batch's contact law where one of its lanes touches. The
+  // bending sample's bonded pairs touch on the compressed side and part on the stretched
+  // one, and their touching changes slowly (1 % of them in 500 steps); in creation order
+  // 16 % of its batches had no lane that touched, in this order 41-43 % (docs/performance.md).
+  // Every bond's arithmetic is the same in any slot; a particle sums its bonds' loads in
+  // slot order (build_load_list), so results change with the order, not with the thread
+  // count or the backend.
+  const Index nb = bonds.size();
+  bonds.status.to_host();
+  bonds.contact_touching.to_host();
+  std::vector<std::array<Index, 4>> key(static_cast<std::size_t>(nb));
+  for (Index k = 0; k < nb; ++k) {
+    const Index part = bonds.status[k] != kernels::kBondIntact ? 2 : (bonds.contact_touching[k] ? 0 : 1);
+    const Vec3 ai = particles.axis[bonds.i[k]], aj = particles.axis[bonds.j[k]];
+    const double c = dot(ai, aj);
+    const Index skew = (particles.hl[bonds.i[k]] > 0 && particles.hl[bonds.j[k]] > 0 && 1.0 - c * c > kernels::kParallelEps) ? 1 : 0;
+    key[k] = {std::min(bonds.i[k], bonds.j[k]) / kernels::kSensorBlock, part, skew, bonds.number(k)};
+  }
+  std::vector<Index> order(static_cast<std::size_t>(nb));
+  std::iota(order.begin(), order.end(), Index{0});
+  std::sort(order.begin(), order.end(), [&](Index a, Index b) { return key[a] < key[b]; });
+  for (Index s = 0; s < nb; ++s)
+    if (order[s] != s) {
+      bonds.reorder(order);
+      return;
+    }
+}
+
+bool Simulation::bonds_out_of_order() {
+  const Index nb = bonds.size(), B = kernels::kBondBlock, nbatch = (nb + B - 1) / B;
+  bonds.contact_touching.to_host();
+  // the batches that hold a touching lane now, and in order_bonds' order: each sensor
+  // block's bonds in one run of slots, those that touch at its start
+  std::vector<Index> group_size, group_touching;
+  Index now = 0;
+  for (Index b = 0; b < nbatch; ++b) {
+    bool hit = false;
+    for (Index k = b * B; k < std::min(nb, (b + 1) * B); ++k) hit = hit || bonds.contact_touching[k];
+    now += hit ? 1 : 0;
+  }
+  for (Index k = 0; k < nb; ++k) {
+    const auto g = static_cast<std::size_t>(std::min(bonds.i[k], bonds.j[k]) / kernels::kSensorBlock);
+    if (g >= group_size.size()) { group_size.resize(g + 1, 0); group_touching.resize(g + 1, 0); }
+    ++group_size[g];
+    group_touching[g] += bonds.contact_touching[k] ? 1 : 0;
+  }
+  std::vector<unsigned char> hit(static_cast<std::size_t>(nbatch), 0);
+  Index start = 0;
+  for (std::size_t g = 0; g < group_size.size(); ++g) {
+    if (group_touching[g] > 0)
+      for (Index b = start / B; b <= (start + group_touching[g] - 1) / B; ++b) hit[static_cast<std::size_t>(b)] = 1;
+    start += group_size[g];
+  }
+  const Index ordered = static_cast<Index>(std::count(hit.begin(), hit.end(), 1));
+  return now - ordered >= std::max<Index>(1, nbatch / 16);
+}
+
 void Simulation::rebuild_neighbours() {
   particles.to_host();
   const Index n = particles.size();
+  if (settings.bonded_contacts && settings.bond_reorder && bonds.size() > 1 && bonds.contacts_derived()) order_bonds();
   // one contact set for every pair where all particles share a type and a world
   uniform_set_ = n > 0 ? static_cast<Index>(tables.idx(particles.world[0], particles.type[0], particles.type[0])) : -1;
   for (Index k = 1; k < n && uniform_set_ >= 0; ++k)
@@ -950,6 +1011,12 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   // the geometry candidates hold while the particles' displacement (at most a half skin
   // from the references, plus their shift) and the geometries' add up to a skin
   const double moved = G > 0 ? geometry_moved(time_) : 0.0;
+  // a build puts the bonds in order (order_bonds): called for where their contacts' touching
+  // has changed enough since
+  if (settings.bonded_contacts && settings.bond_reorder && bonds.size() > 1 && steps_ >= order_check_at_) {
+    order_check_at_ = steps_ + kBondOrderSteps;
+    if (bonds.contacts_derived() && bonds_out_of_order()) rebuild_due_ = true;
+  }
   if (build_forced(moved) || (lists_stretched(maxd2) && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();
   upload_geometry();

@@ -88,6 +88,10 @@ struct Settings {
   /// contact search, and joins it at the first neighbour build after its bond breaks, which
   /// follows at the next step.
   bool bonded_contacts = true;
+  /// With the bonded pairs' contacts on: the bonds' slots reordered at neighbour builds,
+  /// those whose contact touches first (Simulation::order_bonds; BondStore::number keeps
+  /// each bond's number). false: the slots keep the creation order (tests compare the two).
+  bool bond_reorder = true;
   /// false: a sphere's orientation is not integrated and keeps its given value (it enters
   /// no force or torque of a sphere; LIGGGHTS and LAMMPS keep none). A sphere here has no
   /// straight part and one moment of inertia.
@@ -181,6 +185,9 @@ class Simulation {
   std::int64_t advance(std::int64_t n, bool read_after = true, const StepObserver& each = {});
   /// The most steps advance() takes in one go (the sweep's split is refitted between them).
   static constexpr std::int64_t kSweepSteps = 256;
+  /// Steps between two looks at the bonds' order (bonds_out_of_order), with the bonded
+  /// pairs' contacts on.
+  static constexpr std::int64_t kBondOrderSteps = 4096;
   /// True after step(false): the particles are already half a step further (kicked, drifted).
   bool state_ahead() const { return ahead_; }
   /// Rayleigh and bond time-step bounds of the current content.
@@ -220,6 +227,14 @@ class Simulation {
   std::size_t bytes() const;
   /// Rebuild the candidate list now (tests); keeps history by pair.
   void rebuild_neighbours();
+  /// At a neighbour build with the bonded pairs' contacts on: each sensor block's bonds
+  /// (by their lower-numbered particle, the blocks the sweep computes them with) in the
+  /// slots of that block's bonds, those whose contact touched at the last step first, then
+  /// the other intact ones, then the broken ones, each part by bond number.
+  void order_bonds();
+  /// Whether order_bonds would leave at least 1/16 of the bond batches (kBondBlock bonds;
+  /// at least one) without a lane whose contact touched at the last step that now hold one.
+  bool bonds_out_of_order();
   /// Candidate pairs as (i, j), i < j (host copy, for tests).
   std::vector<std::pair<int, int>> candidate_list();
   /// Verlet skin in use (m).
@@ -261,6 +276,7 @@ class Simulation {
   std::int64_t steps_ = 0;
   bool initialized_ = false;
   Index rebuilds_ = 0, shifts_ = 0;
+  std::int64_t order_check_at_ = 0;   ///< the step at which to look at the bonds' order next
   Vec3 ref_shift_;   ///< the reference points' shift since the last build (shift_references)
   bool shift_references(double geometry_moved);
   bool rebuild_due_ = false;    ///< a bond broke: its pair joins the contact search

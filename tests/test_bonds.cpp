@@ -14,6 +14,7 @@
 
 #include "bond_helpers.hpp"
 #include "core/bend.hpp"
+#include "core/run.hpp"
 #include "core/stalk.hpp"
 #include "kernels/step.hpp"
 #include "test_helpers.hpp"
@@ -854,4 +855,114 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
                   damping > 0 ? "dashpots" : "no dashpots", paths.c_str());
     }
   }
+}
+
+// ---------------------------------------------------------------------------------------
+// The bonds' order (Simulation::order_bonds)
+
+TEST_CASE("bond order at a neighbour build (order_bonds): each sensor block's bonds whose contact touches come "
+          "first - a moved bond's next step is bitwise that of the same bond left in its creation slot (state and "
+          "loads and contact history with dashpots) - the output keeps the bonds' numbers - a run orders them "
+          "itself",
+          "[bonds]") {
+  // 80 capsules in a line, two sensor blocks: 79 bonds, every third pair overlapping by
+  // 0.015 (r_i + r_j), the others apart by 0.06 (r_i + r_j), all moving at random; the
+  // radii and lengths differ, and so do the bonds' constants (contact and dashpot)
+  const auto build = [](Simulation& sim, bool reorder) {
+    setup_tables(sim, bond_params(1.2e11, 5e10, 1e30, 1e30, 1.3));
+    const int N = 80;
+    const auto r = [](int k) { return 1e-3 * (1.0 + 0.05 * (k % 4)); };
+    const auto len = [](int k) { return 8e-3 * (1.0 + 0.03 * (k % 5)); };
+    double at = 0;
+    for (int k = 0; k < N; ++k) {
+      add_element(sim, Vec3{at, 0, 0}, r(k), len(k), Vec3{1, 0.01 * (k % 2), 0});
+      at += 0.5 * (len(k) + len(k + 1)) + (k % 3 == 0 ? -0.015 : 0.06) * (r(k) + r(k + 1));
+    }
+    REQUIRE(sim.create_bonds_by_contact(1.1) == N - 1);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> u(-1, 1);
+    for (int k = 0; k < N; ++k)
+      set_motion(sim, k, Vec3{0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)}, Vec3{20 * u(rng), 20 * u(rng), 20 * u(rng)},
+                 false);
+    sim.settings.dt = 0.02 * sim.time_step_info().stable_bound();
+    sim.settings.bond_damping = 0.3;
+    sim.settings.bond_reorder = reorder;
+  };
+  Simulation moved, kept;
+  build(moved, false);
+  build(kept, false);
+  for (Simulation* s : {&moved, &kept}) {
+    s->initialize();
+    for (int k = 0; k < 300; ++k) s->step();
+  }
+  moved.settings.bond_reorder = true;
+  moved.rebuild_neighbours();
+  kept.rebuild_neighbours();
+  BondSnapshot before = snapshot(kept);
+  auto& B = moved.bonds;
+  B.to_host();
+  const Index nb = B.size();
+  std::vector<Index> numbers;
+  for (Index k = 0; k < nb; ++k) numbers.push_back(B.number(k));
+  std::vector<Index> sorted = numbers;
+  std::sort(sorted.begin(), sorted.end());
+  for (Index k = 0; k < nb; ++k) REQUIRE(sorted[k] == k);   // a permutation
+  Index moved_slots = 0, touching = 0;
+  const auto block = [&](Index k) { return std::min(B.i[k], B.j[k]) / K::kSensorBlock; };
+  for (Index k = 0; k < nb; ++k) {
+    moved_slots += numbers[k] != k ? 1 : 0;
+    touching += B.contact_touching[k];
+    CHECK(kept.bonds.number(k) == k);
+    // each slot holds what its bond held before the build (the reorder moved the state)
+    const auto m = static_cast<std::size_t>(numbers[k]);
+    CHECK(same_bits(std::vector<K::BondState>{B.state_of(k)}, std::vector<K::BondState>{before.state[m]}));
+    CHECK(B.contact_touching[k] == before.touching[m]);
+    if (k > 0) {
+      CHECK(block(k - 1) <= block(k));
+      if (block(k - 1) == block(k)) CHECK(B.contact_touching[k - 1] >= B.contact_touching[k]);
+    }
+  }
+  CHECK(moved_slots > 0);
+  CHECK(touching > 0);
+  CHECK(touching < nb);
+  CHECK_FALSE(moved.bonds_out_of_order());
+  CHECK(kept.bonds_out_of_order());
+  // the output's bonds by number, whatever their slots
+  const culm::output::StaticData da = culm::static_data(moved), db = culm::static_data(kept);
+  CHECK(da.bond_pairs == db.bond_pairs);
+  CHECK(da.bond_type == db.bond_type);
+
+  moved.step();
+  kept.step();
+  const BondSnapshot a = snapshot(moved), b = snapshot(kept);
+  for (Index k = 0; k < nb; ++k) {
+    const auto m = static_cast<std::size_t>(numbers[k]);
+    INFO("slot " << k << ", bond " << m);
+    CHECK(same_bits(std::vector<K::BondState>{a.state[k]}, std::vector<K::BondState>{b.state[m]}));
+    CHECK(same_bits(std::vector<Vec3>{a.F[k], a.Ti[k], a.Tj[k], a.shear[k]},
+                    std::vector<Vec3>{b.F[m], b.Ti[m], b.Tj[m], b.shear[m]}));
+    CHECK(a.touching[k] == b.touching[m]);
+    CHECK(a.status[k] == b.status[m]);
+  }
+  // the particles sum their bonds' loads in slot order: the same to rounding
+  moved.particles.to_host();
+  kept.particles.to_host();
+  double worst = 0, scale = 0;
+  for (Index k = 0; k < moved.particles.size(); ++k) {
+    worst = std::max(worst, norm(moved.particles.f[k] - kept.particles.f[k]));
+    scale = std::max(scale, norm(kept.particles.f[k]));
+  }
+  CHECK(scale > 0);
+  CHECK(worst <= 1e-12 * scale);
+
+  // a run with the order on (the default) puts the bonds in order at the first step
+  Simulation run;
+  build(run, true);
+  run.initialize();
+  run.step();
+  CHECK(run.rebuilds() == 2);
+  CHECK_FALSE(run.bonds_out_of_order());
+  Index run_moved = 0;
+  for (Index k = 0; k < nb; ++k) run_moved += run.bonds.number(k) != k ? 1 : 0;
+  CHECK(run_moved > 0);
 }
