@@ -108,9 +108,9 @@ CULM_INLINE Quat normalized(Quat q) {
 /// (round-off), without the root and the division; otherwise exactly (the root only where
 /// some lane needs it).
 template <class R> CULM_INLINE QuatT<R> normalized_near_unit(QuatT<R> q) {
-  const R e = q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z - 1.0;
+  const R e = (q.w * q.w + q.x * q.x) + (q.y * q.y + q.z * q.z) - 1.0;
   const auto near = fabs(e) < R(1e-5);
-  R r = R(1.0) + e * (-0.5 + 0.375 * e);
+  R r = (1.0 - 0.5 * e) + (0.375 * e) * e;
   if (any(!near)) r = select(near, r, R(1.0) / sqrt(R(1.0) + e));
   return {q.w * r, q.x * r, q.y * r, q.z * r};
 }
