@@ -106,7 +106,8 @@ CULM_INLINE Quat normalized(Quat q) {
 /// q / |q| for a q that a small rotation step moved off the unit sphere: for |q|^2 = 1 + e
 /// with |e| < 1e-5, 1/sqrt(1 + e) = 1 - e/2 + 3 e^2/8 to within 5 |e|^3 / 16 < 3.2e-16
 /// (round-off), without the root and the division; otherwise exactly (the root only where
-/// some lane needs it).
+/// some lane needs it). The squares summed in pairs and the series as (1 - e/2) + (3e/8) e:
+/// fewer additions one after another (the Richardson step chains four of these).
 template <class R> CULM_INLINE QuatT<R> normalized_near_unit(QuatT<R> q) {
   const R e = (q.w * q.w + q.x * q.x) + (q.y * q.y + q.z * q.z) - 1.0;
   const auto near = fabs(e) < R(1e-5);
