@@ -1,6 +1,7 @@
 #include "core/particles.hpp"
 
 #include <stdexcept>
+#include <utility>
 
 #include "kernels/integrator.hpp"
 
@@ -108,7 +109,7 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
   set_state(k, kernels::BondState{});
   status[k] = kernels::kBondIntact;
   set_loads(k, Vec3{}, Vec3{}, Vec3{});
-  number_.push_back(k);
+  if (!number_.empty()) number_.push_back(k);
   return k;
 }
 
@@ -139,8 +140,9 @@ void BondStore::reorder(const std::vector<Index>& order) {
       for (int f = 0; f < 4; ++f) c[kernels::contact_const_at(s, f)] = old[kernels::contact_const_at(order[s], f)];
     contact_const.assign(c);
   }
-  const std::vector<BondIndex> num = number_;
-  for (Index s = 0; s < n_; ++s) number_[s] = num[order[s]];
+  std::vector<BondIndex> num(static_cast<std::size_t>(n_));
+  for (Index s = 0; s < n_; ++s) num[s] = number(order[s]);
+  number_ = std::move(num);
 }
 
 Vec3 BondStore::anchor_point(Index k, int side, const ParticleStore& P) const {

@@ -128,7 +128,7 @@ class BondStore {
   void count(Index& intact, Index& tension, Index& shear);
   /// The bond in slot k by the number add() gave it (its place in creation order): the
   /// slots are reordered (reorder), the numbers are not.
-  BondIndex number(Index k) const { return number_[static_cast<std::size_t>(k)]; }
+  BondIndex number(Index k) const { return number_.empty() ? k : number_[static_cast<std::size_t>(k)]; }
   /// Puts the bond of slot order[s] in slot s, every per-bond array with it (state, loads,
   /// status, contact history, constants; a permutation of the n slots), on the host and in
   /// the execution space.
@@ -139,7 +139,7 @@ class BondStore {
   Index n_ = 0, cap_ = 0;
   bool anchored_ = false;   ///< some bond's anchor is not 0
   Index contacts_for_ = -1;  ///< the bonds derive_contacts last saw
-  std::vector<BondIndex> number_;   ///< each slot's bond by its number (add)
+  std::vector<BondIndex> number_;   ///< each slot's bond by its number (add); empty until a reorder: k
   std::vector<kernels::BondParams> sets_;
   std::map<std::array<double, 5>, int> set_index_;
 };
