@@ -275,22 +275,24 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
 }  // namespace
 
 void Simulation::order_bonds() {
-  // The bond kernel computes a batch's contact law where one of its lanes touches. The
+  // The bond kernel computes a batch's contact law where one of its lanes touches, and
+  // both cases of the segment geometry where its lanes' axes are parallel and skew. The
   // bending sample's bonded pairs touch on the compressed side and part on the stretched
   // one, and their touching changes slowly (1 % of them in 500 steps); in creation order
-  // 16 % of its batches had no lane that touched, in this order 41-43 % (docs/performance.md).
-  // Every bond's arithmetic is the same in any slot; a particle sums its bonds' loads in
-  // slot order (build_load_list), so results change with the order, not with the thread
-  // count or the backend.
+  // 16 % of its batches had no lane that touched, in this order 40 % over a run
+  // (docs/performance.md). Every bond's arithmetic is the same in any slot; a particle sums
+  // its bonds' loads in slot order (build_load_list), so results change with the order,
+  // not with the thread count or the backend.
   const Index nb = bonds.size();
   bonds.status.to_host();
   bonds.contact_touching.to_host();
   std::vector<std::array<Index, 4>> key(static_cast<std::size_t>(nb));
   for (Index k = 0; k < nb; ++k) {
     const Index part = bonds.status[k] != kernels::kBondIntact ? 2 : (bonds.contact_touching[k] ? 0 : 1);
-    const Vec3 ai = particles.axis[bonds.i[k]], aj = particles.axis[bonds.j[k]];
-    const double c = dot(ai, aj);
-    const Index skew = (particles.hl[bonds.i[k]] > 0 && particles.hl[bonds.j[k]] > 0 && 1.0 - c * c > kernels::kParallelEps) ? 1 : 0;
+    // skew axes as closest_segment_params decides, for unit axes (a sphere has none)
+    const int a = bonds.i[k], b = bonds.j[k];
+    const double c = dot(particles.axis[a], particles.axis[b]);
+    const Index skew = particles.hl[a] > 0 && particles.hl[b] > 0 && 1.0 - c * c > kernels::kParallelEps ? 1 : 0;
     key[k] = {std::min(bonds.i[k], bonds.j[k]) / kernels::kSensorBlock, part, skew, bonds.number(k)};
   }
   std::vector<Index> order(static_cast<std::size_t>(nb));
