@@ -115,7 +115,7 @@ BondIndex BondStore::add(int pi, int pj, int bond_type, double ai, double aj, co
 
 void BondStore::reorder(const std::vector<Index>& order) {
   if (static_cast<Index>(order.size()) != n_) throw std::invalid_argument("culm: a bond order must hold every bond");
-  to_host();
+  state.to_host();   // the other arrays are read to the host one by one (permute)
   // slot s takes what slot order[s] held; past the bonds (capacity, padding) nothing moves
   const auto permute = [&](auto& a) {
     if (a.size() < n_) return;   // not sized (the dashpot's or contacts' arrays before their first step)

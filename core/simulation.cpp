@@ -274,6 +274,17 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
 }
 }  // namespace
 
+namespace {
+/// The sensor block of bond k's lower-numbered particle: the bonds' groups of order_bonds.
+Index sensor_block_of(const BondStore& B, Index k) {
+  return std::min(B.i[k], B.j[k]) / kernels::kSensorBlock;
+}
+}  // namespace
+
+bool Simulation::orders_bonds() const {
+  return settings.bonded_contacts && settings.bond_reorder && bonds.size() > 1 && bonds.contacts_derived();
+}
+
 void Simulation::order_bonds() {
   // The bond kernel computes a batch's contact law where one of its lanes touches, and
   // both cases of the segment geometry where its lanes' axes are parallel and skew. The
@@ -293,7 +304,7 @@ void Simulation::order_bonds() {
     const int a = bonds.i[k], b = bonds.j[k];
     const double c = dot(particles.axis[a], particles.axis[b]);
     const Index skew = particles.hl[a] > 0 && particles.hl[b] > 0 && 1.0 - c * c > kernels::kParallelEps ? 1 : 0;
-    key[k] = {std::min(bonds.i[k], bonds.j[k]) / kernels::kSensorBlock, part, skew, bonds.number(k)};
+    key[k] = {sensor_block_of(bonds, k), part, skew, bonds.number(k)};
   }
   std::vector<Index> order(static_cast<std::size_t>(nb));
   std::iota(order.begin(), order.end(), Index{0});
@@ -318,7 +329,7 @@ bool Simulation::bonds_out_of_order() {
     now += hit ? 1 : 0;
   }
   for (Index k = 0; k < nb; ++k) {
-    const auto g = static_cast<std::size_t>(std::min(bonds.i[k], bonds.j[k]) / kernels::kSensorBlock);
+    const auto g = static_cast<std::size_t>(sensor_block_of(bonds, k));
     if (g >= group_size.size()) { group_size.resize(g + 1, 0); group_touching.resize(g + 1, 0); }
     ++group_size[g];
     group_touching[g] += bonds.contact_touching[k] ? 1 : 0;
@@ -337,7 +348,7 @@ bool Simulation::bonds_out_of_order() {
 void Simulation::rebuild_neighbours() {
   particles.to_host();
   const Index n = particles.size();
-  if (settings.bonded_contacts && settings.bond_reorder && bonds.size() > 1 && bonds.contacts_derived()) order_bonds();
+  if (orders_bonds()) order_bonds();
   // one contact set for every pair where all particles share a type and a world
   uniform_set_ = n > 0 ? static_cast<Index>(tables.idx(particles.world[0], particles.type[0], particles.type[0])) : -1;
   for (Index k = 1; k < n && uniform_set_ >= 0; ++k)
@@ -1015,9 +1026,9 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   const double moved = G > 0 ? geometry_moved(time_) : 0.0;
   // a build puts the bonds in order (order_bonds): called for where their contacts' touching
   // has changed enough since
-  if (settings.bonded_contacts && settings.bond_reorder && bonds.size() > 1 && steps_ >= order_check_at_) {
+  if (orders_bonds() && steps_ >= order_check_at_) {
     order_check_at_ = steps_ + kBondOrderSteps;
-    if (bonds.contacts_derived() && bonds_out_of_order()) rebuild_due_ = true;
+    if (bonds_out_of_order()) rebuild_due_ = true;
   }
   if (build_forced(moved) || (lists_stretched(maxd2) && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();

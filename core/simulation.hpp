@@ -227,10 +227,14 @@ class Simulation {
   std::size_t bytes() const;
   /// Rebuild the candidate list now (tests); keeps history by pair.
   void rebuild_neighbours();
-  /// At a neighbour build with the bonded pairs' contacts on: each sensor block's bonds
-  /// (by their lower-numbered particle, the blocks the sweep computes them with) in the
-  /// slots of that block's bonds, those whose contact touched at the last step first, then
-  /// the other intact ones, then the broken ones, each part by bond number.
+  /// Whether the bonds' slots are kept in order (order_bonds): the bonded pairs' contacts
+  /// on and derived, `bond_reorder`, two bonds or more.
+  bool orders_bonds() const;
+  /// At a neighbour build where orders_bonds(): each sensor block's bonds (by their
+  /// lower-numbered particle, the blocks the sweep computes them with) in the slots of that
+  /// block's bonds, those whose contact touched at the last step first, then the other
+  /// intact ones, then the broken ones; within each part skew axes after parallel ones,
+  /// then by bond number.
   void order_bonds();
   /// Whether order_bonds would leave at least 1/16 of the bond batches (kBondBlock bonds;
   /// at least one) without a lane whose contact touched at the last step that now hold one.

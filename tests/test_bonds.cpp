@@ -760,6 +760,15 @@ void restore(Simulation& sim, const BondSnapshot& s) {
   B.to_device();
 }
 using culm::test::same_bits;
+/// Every element moving at random: velocities up to 0.05 m/s and angular velocities up to
+/// 20 rad/s in each component (host; initialize pushes them).
+void random_motions(Simulation& sim, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (int k = 0; k < static_cast<int>(sim.particles.size()); ++k)
+    set_motion(sim, k, Vec3{0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)}, Vec3{20 * u(rng), 20 * u(rng), 20 * u(rng)},
+               false);
+}
 /// Runs the bond kernel at width W from the snapshot s; returns what it left.
 template <int W>
 BondSnapshot bonds_at_width(Simulation& sim, const BondSnapshot& s, double damping, bool& broke) {
@@ -794,11 +803,7 @@ TEST_CASE("bonds in SIMD lanes (2, 4, 8 at once) give the one-bond kernel's resu
         at += len + (k % 3 == 0 ? -0.015 : 0.06) * 2 * r;
       }
       REQUIRE(sim.create_bonds_by_contact(1.1) == N - 1);
-      std::mt19937 rng(7);
-      std::uniform_real_distribution<double> u(-1, 1);
-      for (int k = 0; k < N; ++k)
-        set_motion(sim, k, Vec3{0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)}, Vec3{20 * u(rng), 20 * u(rng), 20 * u(rng)},
-                   false);
+      random_motions(sim, 7);
       sim.settings.dt = 0.02 * sim.time_step_info().stable_bound();
       sim.settings.bond_damping = damping;
       sim.initialize();
@@ -879,11 +884,7 @@ TEST_CASE("bond order at a neighbour build (order_bonds): each sensor block's bo
       at += 0.5 * (len(k) + len(k + 1)) + (k % 3 == 0 ? -0.015 : 0.06) * (r(k) + r(k + 1));
     }
     REQUIRE(sim.create_bonds_by_contact(1.1) == N - 1);
-    std::mt19937 rng(11);
-    std::uniform_real_distribution<double> u(-1, 1);
-    for (int k = 0; k < N; ++k)
-      set_motion(sim, k, Vec3{0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)}, Vec3{20 * u(rng), 20 * u(rng), 20 * u(rng)},
-                 false);
+    random_motions(sim, 11);
     sim.settings.dt = 0.02 * sim.time_step_info().stable_bound();
     sim.settings.bond_damping = 0.3;
     sim.settings.bond_reorder = reorder;
