@@ -13,7 +13,15 @@ static_assert(kernels::WallKinds::size == 3, "Geometry::Kind names every wall ki
 
 Vec3 Geometry::displacement(double t) const {
   const double tm = std::clamp(t, move_start, std::max(move_start, move_end)) - move_start;
-  return tm * velocity;
+  // a wall never retargeted adds no shift: its displacement is bitwise tm v
+  if (shift.x == 0 && shift.y == 0 && shift.z == 0) return tm * velocity;
+  return shift + tm * velocity;
+}
+
+void Geometry::retarget(double T, Vec3 v) {
+  shift = displacement(T);
+  velocity = v;
+  move_start = T;
 }
 
 Vec3 Geometry::velocity_at(double t) const {

@@ -30,6 +30,10 @@ struct Geometry {
   double radius = 0, length = 0;
   Vec3 velocity;                ///< while moving
   double move_start = 0, move_end = 1e300;
+  /// A displacement before move_start (a plane or a roller): a protocol that changes the
+  /// velocity at time T (core/compact.cpp's plunger) sets shift = displacement(T),
+  /// move_start = T, so that the wall moves on from where it was (retarget).
+  Vec3 shift;
   /// A mesh: its triangles (body frame: the world at t = 0), its motion, and the point
   /// (body frame) about which its torque is taken, which moves with it.
   std::shared_ptr<const TriangleMesh> mesh;
@@ -37,6 +41,8 @@ struct Geometry {
   Vec3 reference;
   /// Displacement since t = 0 at time t (a plane or a roller).
   Vec3 displacement(double t) const;
+  /// From time T on, move at velocity v (until move_end), from where the wall is at T.
+  void retarget(double T, Vec3 v);
   Vec3 velocity_at(double t) const;
   /// The wall as the kernels see it at time t (a mesh's servo in state s; its triangles'
   /// place in the kernels' array is the Walls' to set).
