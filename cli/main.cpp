@@ -23,6 +23,7 @@
 #include "calib/cluster.hpp"
 #include "core/bend.hpp"
 #include "core/check.hpp"
+#include "core/compact.hpp"
 #include "core/checkpoint.hpp"
 #include "core/json.hpp"
 #include "core/run.hpp"
@@ -146,6 +147,18 @@ void print_bend(const culm::BendResult& r, const Common& o, const culm::RunOptio
     if (opt.checkpoint.on()) j.obj("checkpoints", culm::checkpoint_json(r.checkpoints));
     std::cout << j.line() << "\n";
   }
+}
+
+void print_compact(const culm::CompactResult& r, const Common& o, const culm::RunOptions&) {
+  std::printf("compacted %.4g kg to %.4g kg/m3 (%s) at a peak pressure of %.4g Pa; relaxation ratio %.3f (Maxwell time %.3g s), "
+              "spring-back %.3f, %.4g J/kg; %lld elements, %lld bonds, %lld broken\n",
+              r.mass_kg, r.density_reached, r.reached ? "target reached" : "target NOT reached", r.peak_pressure_Pa,
+              r.relaxation_ratio, r.maxwell_time_s, r.spring_back, r.energy_J_per_kg, static_cast<long long>(r.elements),
+              static_cast<long long>(r.bonds), static_cast<long long>(r.broken_tension + r.broken_shear));
+  std::printf("%lld steps of %.3g s in %.1f s: %.3g element-steps/s\n", static_cast<long long>(r.steps), r.dt, r.wall_s,
+              r.element_steps_per_s);
+  if (!r.result.empty()) std::printf("wrote %s, compaction.csv, profile.csv\n", r.result.string().c_str());
+  if (o.json) std::cout << culm::compact_json(r).line() << "\n";
 }
 
 int guarded(const std::function<int()>& f) {
@@ -283,13 +296,16 @@ int main(int argc, char** argv) {
   bool version = false;
   app.add_flag("--version", version, "print version, git hash and backend");
 
-  Common run_o, bend_o, check_o, doe_o, cal_o;
+  Common run_o, bend_o, check_o, doe_o, cal_o, compact_o;
   auto* run = app.add_subcommand("run", "run a scene deck: particles, geometries with motion, bonds, output");
   add_common(run, run_o);
   add_restart(run, run_o);
   auto* bend = app.add_subcommand("bend", "four-point bending of one sample; prints F_B and where it occurred");
   add_common(bend, bend_o);
   add_restart(bend, bend_o);
+  auto* compact = app.add_subcommand(
+      "compact", "compact a scene deck's particles with its [compaction] plunger: pressure against density (docs/bales.md)");
+  add_common(compact, compact_o);
   Common resume_o;
   std::string resume_dir;
   auto* resume =
@@ -347,7 +363,23 @@ int main(int argc, char** argv) {
       return 0;
     });
   };
-  if (*run) return protocol(run_o, culm::run_scene, print_run);
+  // `culm run` of a scene, or of a scene with a [compaction] section: the compaction
+  // protocol (docs/bales.md), which `culm compact` requires
+  const auto run_deck = [&](const Common& o, bool compaction_only) {
+    return guarded([&] {
+      culm::backend::set_threads(o.threads);
+      culm::Deck deck = culm::Deck::load(o.deck, o.set);
+      const bool compaction = culm::is_compaction_deck(deck);
+      if (compaction_only && !compaction)
+        throw culm::DeckError(deck.file + ": culm compact needs a [compaction] section (docs/bales.md)");
+      const culm::RunOptions opt = run_options(o);
+      if (compaction) print_compact(culm::run_compaction(deck, opt), o, opt);
+      else print_run(culm::run_scene(deck, opt), o, opt);
+      return 0;
+    });
+  };
+  if (*run) return run_deck(run_o, false);
+  if (*compact) return run_deck(compact_o, true);
   if (*bend) return protocol(bend_o, culm::run_bend, print_bend);
   if (*resume) {
     return guarded([&] {

@@ -197,9 +197,9 @@ void smooth_and_max(const std::vector<double>& w, const std::vector<double>& f, 
   }
 }
 
+std::string bond_pair_name(const std::vector<std::string>& names, int T, int t) { return names[t / T] + "-" + names[t % T]; }
+
 namespace {
-/// "internode-node": the name of bond type index t = a T + b.
-std::string pair_name(const std::vector<std::string>& names, int T, int t) { return names[t / T] + "-" + names[t % T]; }
 
 /// Largest sigma/sigma_max and tau/tau_max per bond type index, merged into `peak`.
 void peak_utilisation(Simulation& sim, std::vector<BondUtilisation>& peak) {
@@ -227,7 +227,7 @@ std::map<std::string, BondUtilisation> by_pair_name(Simulation& sim, std::vector
   for (Index k = 0; k < sim.bonds.size(); ++k) present[static_cast<std::size_t>(sim.bonds.type[k])] = 1;
   std::map<std::string, BondUtilisation> out;
   for (std::size_t t = 0; t < peak.size(); ++t)
-    if (present[t]) out[pair_name(names, T, static_cast<int>(t))] = peak[t];
+    if (present[t]) out[bond_pair_name(names, T, static_cast<int>(t))] = peak[t];
   return out;
 }
 
@@ -266,7 +266,7 @@ BudgetLabels stalk_budget_labels(Simulation& sim, const BendSetup& setup) {
   std::vector<std::string> kind(static_cast<std::size_t>(std::max(0, setup.rings - 1)), "");
   for (Index k = 0; k < sim.bonds.size(); ++k) {
     const int a = (*ring)[sim.bonds.i[k]], c = (*ring)[sim.bonds.j[k]];
-    if (a != c && kind[std::min(a, c)].empty()) kind[std::min(a, c)] = pair_name(names, T, sim.bonds.type[k]);
+    if (a != c && kind[std::min(a, c)].empty()) kind[std::min(a, c)] = bond_pair_name(names, T, sim.bonds.type[k]);
   }
   for (int m = 0; m + 1 < setup.rings; ++m) {
     char x[32];
@@ -321,7 +321,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
   const std::int64_t out_every = frame_every(out_interval, dt);
 
   std::unique_ptr<output::ResultWriter> w =
-      open_output(setup.physics.output_enabled, opt, ck, deck, setup.physics.seed, sim);
+      open_output(setup.physics, opt, ck, deck, sim);
   const int gl = 2, gr = 3;  // loading rollers
   SeriesRecorder series;
   Progress progress(estimate, !opt.quiet, setup.kind);
@@ -495,7 +495,7 @@ BendResult run_bend(Deck& deck, const RunOptions& opt) {
     for (Index k = 0; k < sim.bonds.size(); ++k) {
       if (sim.bonds.status[k] == kernels::kBondIntact) continue;
       const int bt = sim.bonds.type[k];
-      res.broken_by_pair[pair_name(names, T, bt)]++;
+      res.broken_by_pair[bond_pair_name(names, T, bt)]++;
     }
   }
   res.pieces = count_pieces(sim);

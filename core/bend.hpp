@@ -47,6 +47,9 @@ struct BondUtilisation {
   double tension = 0, shear = 0;
 };
 
+/// "internode-node": the name of bond type index t = a T + b of T types named `names`.
+std::string bond_pair_name(const std::vector<std::string>& names, int T, int t);
+
 /// The current utilisation of every bond type pair present, by name ("internode-node").
 std::map<std::string, BondUtilisation> bond_utilisation(Simulation& sim);
 

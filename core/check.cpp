@@ -6,6 +6,7 @@
 #include <tuple>
 
 #include "core/bend.hpp"
+#include "core/compact.hpp"
 
 namespace culm {
 
@@ -24,11 +25,16 @@ CheckReport check_deck(Deck& deck, long seed) {
   const bool bend = is_bend_deck(deck);
   BendSetup bs;
   PhysicsSetup ps;
+  CompactionSpec compaction;
   // sized and checked before the neighbour lists are built (limits.hpp)
   if (bend) {
     build_bend(deck, sim, bs, seed);
     limits::check_run(deck, sim, run_length(bs), bs.physics.velocity_keys);
     duration = bs.rig.settle_time + (bs.rig.gap + bs.rig.stroke) / bs.rig.speed;
+  } else if (is_compaction_deck(deck)) {
+    build_compaction(deck, sim, ps, compaction, seed);
+    limits::check_run(deck, sim, run_length(ps), ps.velocity_keys);
+    duration = std::min(ps.duration, compaction_length(compaction));
   } else {
     apply_seed(deck, seed);
     build_scene(deck, sim, ps);
@@ -65,6 +71,7 @@ CheckReport check_deck(Deck& deck, long seed) {
   os << "bonds: " << sim.bonds.size() << "\n";
   for (const auto& kv : by_type) os << "  " << names[kv.first / T] << "-" << names[kv.first % T] << ": " << kv.second << "\n";
   os << "geometries: " << sim.geometries.size() << "\n";
+  if (compaction.plunger_g >= 0) os << compaction_summary(compaction);
   os << "Rayleigh time step (smallest): " << ti.rayleigh_min << " s\n";
   if (ti.bond_min < 1e299) os << "bond time step 2 sqrt(m*/k) (smallest): " << ti.bond_min << " s\n";
   if (ti.contact_min < 1e299) os << "contact law time step 2 sqrt(m*/k_n) (smallest): " << ti.contact_min << " s\n";
@@ -83,12 +90,14 @@ CheckReport check_deck(Deck& deck, long seed) {
   const double rate = 5e6;
   os << "estimated run time: " << steps * sim.particles.size() / rate << " s on one core (at " << rate
      << " element-steps/s)\n";
+  os << "memory: " << sim.bytes() / 1048576.0 << " MiB (" << static_cast<double>(sim.bytes()) / std::max<Index>(1, sim.particles.size())
+     << " bytes an element: stores, neighbour lists, history, buffers after the first build)\n";
   CheckReport r;
   r.text = os.str();
-  r.json.str("deck", deck.file).str("kind", bend ? "bend" : "scene").num("elements", sim.particles.size())
+  r.json.str("deck", deck.file).str("kind", bend ? "bend" : compaction.plunger_g >= 0 ? "compaction" : "scene").num("elements", sim.particles.size())
       .num("bonds", sim.bonds.size()).num("rayleigh_dt", ti.rayleigh_min).num("stable_dt", ti.stable_bound())
       .num("dt", sim.dt()).num("steps", steps).num("frames", frames)
-      .num("estimated_wall_s", steps * sim.particles.size() / rate);
+      .num("estimated_wall_s", steps * sim.particles.size() / rate).num("bytes", static_cast<double>(sim.bytes()));
   return r;
 }
 

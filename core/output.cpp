@@ -159,6 +159,8 @@ struct ResultWriter::Impl {
   bool committed = false;
   bool renamed = false;  // commit() got as far as renaming (then failed, unless committed)
   bool checking = false;   // resume() checking the segments: the folder is not the writer's yet
+  int compression = 0;     // set_frames(): the frames' deflate level (0: none)
+  bool frames_on = true;   // set_frames(): false, write_frame() writes nothing
 
   void set_paths(const fs::path& d) {
     dir = d;
@@ -470,8 +472,15 @@ void ResultWriter::Impl::join(const std::vector<fs::path>& segments, const fs::p
 const fs::path& ResultWriter::dir() const { return impl_->dir; }
 std::size_t ResultWriter::frame_count() const { return impl_->frames.size(); }
 
+void ResultWriter::set_frames(int compression, bool frames) {
+  if (compression < 0 || compression > 9) throw std::invalid_argument("culm output: a deflate level in 0..9");
+  impl_->compression = compression;
+  impl_->frames_on = frames;
+}
+
 void ResultWriter::write_frame(const Frame& fr) {
   Impl& m = *impl_;
+  if (!m.frames_on) return;
   const hid_t file = m.require_open("write_frame()");
   const std::size_t n = m.n, b = m.b;
   if (n > 0 && (!fr.position || !fr.quaternion || !fr.velocity || !fr.angular_velocity))
@@ -508,21 +517,38 @@ void ResultWriter::write_frame(const Frame& fr) {
   write_scalar_attribute(g.get(), "time", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &fr.time);
   write_scalar_attribute(g.get(), "step", H5T_STD_I64LE, H5T_NATIVE_INT64, &fr.step);
   const hsize_t hn = n;
-  write_doubles(g.get(), "position", {hn, 3}, fr.position);
-  write_doubles(g.get(), "quaternion", {hn, 4}, fr.quaternion);
-  write_doubles(g.get(), "velocity", {hn, 3}, fr.velocity);
-  write_doubles(g.get(), "angular_velocity", {hn, 3}, fr.angular_velocity);
+  // a frame's per-element datasets: contiguous, or chunked and deflated (set_frames)
+  const auto put = [&](const std::string& name, hid_t file_type, hid_t mem_type, const std::vector<hsize_t>& dims,
+                       const void* data) {
+    if (m.compression == 0 || dims[0] == 0) {
+      write_dataset(g.get(), name, file_type, mem_type, dims, data);
+      return;
+    }
+    Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "cannot create dataset properties");
+    std::vector<hsize_t> chunk = dims;
+    chunk[0] = std::min<hsize_t>(dims[0], 65536);
+    if (H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()) < 0 || H5Pset_shuffle(dcpl.get()) < 0 ||
+        H5Pset_deflate(dcpl.get(), static_cast<unsigned>(m.compression)) < 0)
+      fail("cannot set the compression of " + name);
+    write_dataset(g.get(), name, file_type, mem_type, dims, data, H5P_DEFAULT, dcpl.get());
+  };
+  const auto put_doubles = [&](const std::string& name, const std::vector<hsize_t>& dims, const double* data) {
+    put(name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, dims, data);
+  };
+  put_doubles("position", {hn, 3}, fr.position);
+  put_doubles("quaternion", {hn, 4}, fr.quaternion);
+  put_doubles("velocity", {hn, 3}, fr.velocity);
+  put_doubles("angular_velocity", {hn, 3}, fr.angular_velocity);
   std::vector<double> axis(3 * n);
   for (std::size_t i = 0; i < n; ++i) capsule_axis(fr.quaternion + 4 * i, axis.data() + 3 * i);
-  write_doubles(g.get(), "axis", {hn, 3}, axis.data());
-  write_dataset(g.get(), "bond_intact", H5T_STD_U8LE, H5T_NATIVE_UINT8,
-                {static_cast<hsize_t>(b)}, fr.bond_intact);
+  put_doubles("axis", {hn, 3}, axis.data());
+  put("bond_intact", H5T_STD_U8LE, H5T_NATIVE_UINT8, {static_cast<hsize_t>(b)}, fr.bond_intact);
   for (std::size_t k = 0; k < fr.extra.size(); ++k) {
     const auto& values = fr.extra[k].second;
     if (info.extras[k].components == 1)
-      write_doubles(g.get(), info.extras[k].name, {hn}, values.data());
+      put_doubles(info.extras[k].name, {hn}, values.data());
     else
-      write_doubles(g.get(), info.extras[k].name, {hn, 3}, values.data());
+      put_doubles(info.extras[k].name, {hn, 3}, values.data());
   }
   if (!m.meshes.empty()) {
     if (fr.meshes.size() != m.meshes.size())

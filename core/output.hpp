@@ -132,6 +132,11 @@ class ResultWriter {
   ResultWriter(ResultWriter&&) noexcept;
   ResultWriter& operator=(ResultWriter&&) noexcept;
 
+  /// How frames are written ([output] compression and frames, docs/output.md): with a
+  /// level in 1..9 each frame's per-element datasets are chunked (up to 65536 elements a
+  /// chunk) and deflated at that level after HDF5's shuffle filter (0: contiguous, as
+  /// before); frames = false: write_frame writes nothing (the series and the curve only).
+  void set_frames(int compression, bool frames);
   /// Appends /frames/NNNNNN (6 digits, counting frames from 0), including the derived
   /// capsule axis R(q)*(0,0,1). Extra names must be valid HDF5 link names (no '/') and
   /// not clash with the standard fields or each other.

@@ -192,12 +192,16 @@ long run_seed(const RunOptions& opt) {
   return static_cast<long>(read_checkpoint_header(opt.checkpoint.restart).seed);
 }
 
-std::unique_ptr<output::ResultWriter> open_output(bool enabled, const RunOptions& opt, const Checkpointer& ck,
-                                                  const Deck& deck, std::uint64_t seed, Simulation& sim) {
-  if (!opt.write_output || !enabled) return nullptr;
-  if (ck.restarting() && ck.output_state().segments() > 0)
-    return std::make_unique<output::ResultWriter>(output::ResultWriter::resume(opt.out_dir, ck.output_state()));
-  auto w = std::make_unique<output::ResultWriter>(opt.out_dir, run_info(deck, seed), static_data(sim));
+std::unique_ptr<output::ResultWriter> open_output(const PhysicsSetup& ps, const RunOptions& opt, const Checkpointer& ck,
+                                                  const Deck& deck, Simulation& sim) {
+  if (!opt.write_output || !ps.output_enabled) return nullptr;
+  if (ck.restarting() && ck.output_state().segments() > 0) {
+    auto w = std::make_unique<output::ResultWriter>(output::ResultWriter::resume(opt.out_dir, ck.output_state()));
+    w->set_frames(ps.output_compression, ps.output_frames);
+    return w;
+  }
+  auto w = std::make_unique<output::ResultWriter>(opt.out_dir, run_info(deck, ps.seed), static_data(sim));
+  w->set_frames(ps.output_compression, ps.output_frames);
   // a restart whose run wrote no output has its frames from here on
   if (!ck.restarting()) write_frame(*w, sim);
   return w;
@@ -246,7 +250,7 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   const std::int64_t nsteps = static_cast<std::int64_t>(std::llround(setup.duration / sim.dt()));
   const std::int64_t every = setup.output_interval > 0 ? frame_every(setup.output_interval, sim.dt())
                                                        : std::max<std::int64_t>(1, nsteps);
-  std::unique_ptr<output::ResultWriter> w = open_output(setup.output_enabled, opt, ck, deck, setup.seed, sim);
+  std::unique_ptr<output::ResultWriter> w = open_output(setup, opt, ck, deck, sim);
   ck.writer = w.get();
   ck.protocol_state = [&](ProtocolState& ps) { series.save(ps, "series"); };
   const std::int64_t series_every = std::max<std::int64_t>(1, every / 10);

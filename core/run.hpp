@@ -107,8 +107,9 @@ struct SeriesRecorder {
 
 /// The run's result writer: a new one (with the first frame), or where it continues a
 /// checkpoint, the one its output continues in (none where neither writes: null).
-std::unique_ptr<output::ResultWriter> open_output(bool enabled, const RunOptions& opt, const Checkpointer& ck,
-                                                  const Deck& deck, std::uint64_t seed, Simulation& sim);
+/// Its frames as [output] asks (compression, frames: ResultWriter::set_frames).
+std::unique_ptr<output::ResultWriter> open_output(const PhysicsSetup& ps, const RunOptions& opt, const Checkpointer& ck,
+                                                  const Deck& deck, Simulation& sim);
 
 /// The `--json` object of a run's checkpoints (empty without).
 Json checkpoint_json(const CheckpointCost& c);

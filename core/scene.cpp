@@ -178,6 +178,8 @@ void read_physics(Deck& deck, Simulation& sim, PhysicsSetup& setup, bool scene_k
     Section s = root.sub("output");
     setup.output_interval = s.number("interval", 0.0, Range::nonnegative());
     setup.output_enabled = s.flag("enabled", true);
+    setup.output_compression = static_cast<int>(s.integer("compression", 0, 0, 9));
+    setup.output_frames = s.flag("frames", true);
     s.done();
   }
 }
@@ -446,6 +448,8 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
   read_physics(deck, sim, setup, true);
   Section root(deck, deck.root, "");
   for (const char* k : {"model", "simulation", "materials", "contacts", "bonds", "templates", "output"}) root.accept(k);
+  // a compaction's [compaction] is read by core/compact.cpp after the scene
+  if (deck.find("compaction")) root.accept("compaction");
   auto get_template = [&](Section& s) -> const Template& {
     const std::string t = s.text("template");
     auto it = setup.templates.find(t);

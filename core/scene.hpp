@@ -25,6 +25,8 @@ struct PhysicsSetup {
   double duration = 0;
   double output_interval = 0;
   bool output_enabled = true;
+  int output_compression = 0;   ///< [output] compression: the frames' deflate level
+  bool output_frames = true;    ///< [output] frames: false, the series and curves only
   std::uint64_t seed = 0;
   std::string bond_creation = "contact";  ///< "contact" or "none"
   double bond_factor = 1.1;

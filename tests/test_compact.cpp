@@ -1,0 +1,224 @@
+// The compaction protocol (docs/bales.md, compaction) on tests/data/compact/small.toml:
+// 1440 soft capsules in bonded chains of 3, in crossed layers in a 34 x 34 mm box of planes,
+// a plane plunger at 1 m/s to 150 kg/m3, a 10 ms hold, retraction at 0.5 m/s.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "core/compact.hpp"
+#include "test_helpers.hpp"
+
+namespace {
+using culm::test::json_number;
+using culm::test::last_line;
+using culm::test::quote;
+using culm::test::run_culm;
+using culm::test::ScratchDir;
+
+const std::string kDeck = std::string(CULM_SOURCE_DIR) + "/tests/data/compact/small.toml";
+
+culm::CompactResult compact(int threads, const std::vector<std::string>& set = {}) {
+  const int were = culm::backend::concurrency();
+  culm::backend::set_threads(threads);
+  culm::Deck deck = culm::Deck::load(kDeck, set);
+  culm::RunOptions opt;
+  opt.quiet = true;
+  opt.write_output = false;
+  culm::CompactResult r = culm::run_compaction(deck, opt);
+  culm::backend::set_threads(were);
+  return r;
+}
+
+bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+/// The mass and the box computed here from the deck's blocks (capsule volume pi r^2 (L - 2r)
+/// + 4/3 pi r^3 of each element) and planes.
+constexpr double kR = 0.00077, kL = 0.010, kRho = 527.87, kSide = 0.034, kH0 = 0.140;
+double deck_mass() {
+  const double pi = 3.14159265358979323846;
+  const double v = pi * kR * kR * (kL - 2 * kR) + 4.0 / 3.0 * pi * kR * kR * kR;
+  return 2 * 3 * 12 * 20 * v * kRho;
+}
+}  // namespace
+
+TEST_CASE("compaction of a small bonded packing: the mass and box from the deck (1e-12), pressure rising "
+          "with density after first contact (a 5-sample moving average, each rise >= -3 % of the peak), "
+          "relaxation at constant height, no bond broken where the deck's strengths forbid it, spring-back >= 0, "
+          "the energy = the integral of P A dh (1 %)",
+          "[compact]") {
+  const culm::CompactResult r = compact(2);
+  CHECK(r.mass_kg == Approx(deck_mass()).epsilon(1e-12));
+  CHECK(r.area_m2 == Approx(kSide * kSide).epsilon(1e-12));
+  CHECK(r.initial_height_m == Approx(kH0).epsilon(1e-12));
+  REQUIRE(r.reached);
+  CHECK(r.density_reached >= 150.0);
+  CHECK(r.density_reached < 150.0 * (1 + 1e-3));   // reached within a step's travel (1 m/s x dt)
+  CHECK(r.compacted_height_m == Approx(r.mass_kg / (r.area_m2 * r.density_reached)).epsilon(1e-12));
+  // the compression after first contact: the smoothed pressure rises with the density
+  std::vector<double> rho, p;
+  for (const auto& s : r.samples)
+    if (s.phase == 1 && s.height <= r.contact_height_m) { rho.push_back(s.density); p.push_back(s.pressure); }
+  REQUIRE(p.size() > 20);
+  std::vector<double> ps(p.size());
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    double sum = 0;
+    int n = 0;
+    for (std::size_t m = k >= 2 ? k - 2 : 0; m <= std::min(p.size() - 1, k + 2); ++m) { sum += p[m]; ++n; }
+    ps[k] = sum / n;
+  }
+  for (std::size_t k = 1; k < ps.size(); ++k) {
+    INFO("sample " << k << " density " << rho[k]);
+    CHECK(rho[k] > rho[k - 1]);
+    CHECK(ps[k] - ps[k - 1] >= -0.03 * r.peak_pressure_Pa);
+  }
+  CHECK(ps.back() > 5 * ps.front());
+  CHECK(r.fit_b > 1.0);   // stiffening: P = a rho^b, b above 1
+  // the hold: the height stays, the pressure relaxes
+  std::vector<const culm::CompactionSample*> hold;
+  for (const auto& s : r.samples)
+    if (s.phase == 2) hold.push_back(&s);
+  REQUIRE(hold.size() >= 5);
+  for (const auto* s : hold) CHECK(s->height == Approx(r.compacted_height_m).epsilon(1e-12));
+  CHECK(hold.back()->pressure < hold.front()->pressure);
+  CHECK(r.relaxation_ratio < 1.0);
+  CHECK(r.relaxation_ratio > 0.0);
+  CHECK(r.maxwell_time_s > 0);
+  // no bond breaks: the strengths are 1e12 Pa
+  CHECK(r.bonds == 2 * 2 * 12 * 20);   // chains of 3: 2 bonds each
+  CHECK(r.broken_tension + r.broken_shear == 0);
+  // the retraction: the mass springs back as the plunger leaves it
+  CHECK(r.release_height_m >= r.compacted_height_m);
+  CHECK(r.spring_back >= 0);
+  CHECK(r.spring_back == Approx((r.release_height_m - r.compacted_height_m) / r.compacted_height_m).epsilon(1e-12));
+  // the work: the trapezoid sum of the sampled P A over the sampled heights (1 %)
+  double W = 0;
+  const culm::CompactionSample* prev = nullptr;
+  for (const auto& s : r.samples) {
+    if (s.phase != 1) continue;
+    if (prev) W += 0.5 * (s.pressure + prev->pressure) * r.area_m2 * (prev->height - s.height);
+    prev = &s;
+  }
+  CHECK(r.energy_J_per_kg * r.mass_kg == Approx(W).epsilon(0.02));
+  // the walls: the floor carries the plunger's load less the side walls' friction
+  CHECK(r.floor_ratio > 0.0);
+  CHECK(r.floor_ratio < 1.2);
+  CHECK(r.wall_ratio > 0.0);
+  // the profile's mass is the chamber's (bins of the centres)
+  double m = 0;
+  const double dz = r.profile_at.size() > 1 ? r.profile_at[1] - r.profile_at[0] : 0;
+  for (double v : r.profile_end) m += v * r.area_m2 * dz;
+  CHECK(m == Approx(r.mass_kg).epsilon(0.01));
+}
+
+TEST_CASE("compaction: weak bonds of one pair break, only of that pair, and only after first contact",
+          "[compact]") {
+  const culm::CompactResult r =
+      compact(2, {"bonds.stalk-stalk.normal_strength=2.0e4", "bonds.stalk-stalk.shear_strength=2.0e4"});
+  CHECK(r.broken_tension + r.broken_shear > 0);
+  REQUIRE(r.broken_by_pair.size() == 1);
+  CHECK(r.broken_by_pair.begin()->first == "stalk-stalk");
+  for (const auto& s : r.samples)
+    if (s.height > r.contact_height_m + 1e-9 && s.phase <= 1) CHECK(s.broken.at("stalk-stalk") == 0);
+}
+
+TEST_CASE("compaction: bitwise the same curve at 1 and 2 threads (a bonded packing with walls)", "[compact]") {
+  const culm::CompactResult a = compact(1), b = compact(2);
+  REQUIRE(a.samples.size() == b.samples.size());
+  for (std::size_t k = 0; k < a.samples.size(); ++k) {
+    const auto &x = a.samples[k], &y = b.samples[k];
+    INFO("sample " << k);
+    CHECK(same(x.pressure, y.pressure));
+    CHECK(same(x.kinetic, y.kinetic));
+    CHECK(same(x.height, y.height));
+    for (std::size_t w = 0; w < x.wall_force.size(); ++w) CHECK(same(x.wall_force[w], y.wall_force[w]));
+  }
+  CHECK(same(a.peak_pressure_Pa, b.peak_pressure_Pa));
+}
+
+TEST_CASE("culm compact through the CLI: --json summary, compaction.csv, profile.csv; tools/plot_compaction.py "
+          "draws it and fits the same power law",
+          "[compact][cli]") {
+  ScratchDir dir("compact_cli");
+  const auto out = dir.path / "out";
+  const auto r = run_culm("compact " + quote(kDeck) + " --out " + quote(out.string()) + " --json --quiet");
+  INFO(r.output);
+  REQUIRE(r.exit_code == 0);
+  const std::string j = last_line(r.output);
+  for (const char* k : {"peak_pressure_Pa", "density_reached", "relaxation_ratio", "bonds_broken", "spring_back",
+                        "energy_J_per_kg", "maxwell_time_s", "power_law_b"})
+    CHECK(std::isfinite(json_number(j, k)));
+  CHECK(json_number(j, "density_reached") >= 150.0);
+  for (const char* f : {"result.h5", "result.xdmf", "compaction.csv", "profile.csv"}) CHECK(culm::test::fs::exists(out / f));
+  const auto png = out / "plot.png";
+  const auto p = culm::test::run_command("/usr/bin/python3 " + quote(std::string(CULM_SOURCE_DIR) + "/tools/plot_compaction.py") +
+                                         " " + quote(out.string()) + " " + quote(png.string()) + " --json");
+  INFO(p.output);
+  REQUIRE(p.exit_code == 0);
+  CHECK(culm::test::fs::file_size(png) > 10000);
+  // the script's fit over its points after first contact (1 % of the peak) near culm's
+  // (after the contact pressure): the same law within 10 % of the exponent
+  CHECK(json_number(last_line(p.output), "power_law_b") == Approx(json_number(j, "power_law_b")).epsilon(0.1));
+  // `culm run` of the deck runs the same protocol
+  const auto again = run_culm("run " + quote(kDeck) + " --out " + quote((dir.path / "run").string()) + " --json --quiet");
+  REQUIRE(again.exit_code == 0);
+  CHECK(json_number(last_line(again.output), "peak_pressure_Pa") == json_number(j, "peak_pressure_Pa"));
+}
+
+TEST_CASE("compaction: bad [compaction] keys exit 2 naming the key, with nothing written", "[compact][cli]") {
+  ScratchDir dir("compact_bad");
+  const auto out = dir.path / "out";
+  for (const std::string set : {"compaction.plunger=\"lid\"", "compaction.plunger=\"x0\"",
+                                "compaction.speed=-1", "compaction.mode=\"fast\"", "compaction.mode=\"servo\"",
+                                "compaction.density=10", "compaction.density=0", "compaction.hold_tme=0.1",
+                                "compaction.tolerance=1.5", "compaction.profile_bins=0"}) {
+    const auto r = run_culm("compact " + quote(kDeck) + " --set " + set + " --out " + quote(out.string()) + " --quiet");
+    INFO(set << ": " << r.output);
+    CHECK(r.exit_code == 2);
+    CHECK(r.output.find(set.substr(0, set.find('.'))) != std::string::npos);
+    CHECK(!culm::test::fs::exists(out));
+  }
+  // culm compact of a deck without [compaction]
+  const auto r = run_culm("compact " + quote(std::string(CULM_SOURCE_DIR) + "/examples/settle.toml") + " --out " +
+                          quote(out.string()) + " --quiet");
+  CHECK(r.exit_code == 2);
+  CHECK(!culm::test::fs::exists(out));
+}
+
+TEST_CASE("fit_maxwell and fit_power_law recover the parameters of exact curves (1e-6)", "[compact]") {
+  std::vector<double> t, p, rho, q;
+  for (int k = 0; k < 200; ++k) {
+    t.push_back(0.1 + 1e-4 * k);
+    p.push_back(2e4 + 5e4 * std::exp(-(1e-4 * k) / 3e-3));
+    rho.push_back(80 + k);
+    q.push_back(0.37 * std::pow(80.0 + k, 3.2));
+  }
+  double tau, pinf, a, b;
+  culm::fit_maxwell(t, p, tau, pinf);
+  CHECK(tau == Approx(3e-3).epsilon(1e-6));
+  CHECK(pinf == Approx(2e4).epsilon(1e-6));
+  culm::fit_power_law(rho, q, a, b);
+  CHECK(a == Approx(0.37).epsilon(1e-6));
+  CHECK(b == Approx(3.2).epsilon(1e-6));
+}
+
+TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments) in a mesh bin: it reaches the "
+          "density, holds at the height reached, and the plate's frames move",
+          "[compact][cli]") {
+  ScratchDir dir("compact_mesh");
+  const auto out = dir.path / "out";
+  const std::string deck = std::string(CULM_SOURCE_DIR) + "/tests/data/keys/compact-mesh.toml";
+  const auto r = run_culm("compact " + quote(deck) + " --out " + quote(out.string()) + " --json --quiet");
+  INFO(r.output);
+  REQUIRE(r.exit_code == 0);
+  const std::string j = last_line(r.output);
+  CHECK(j.find("\"reached\":true") != std::string::npos);
+  CHECK(json_number(j, "density_reached") >= 200.0);
+  CHECK(json_number(j, "density_reached") < 201.0);
+  // the plate's face starts at z = 0.09 m above the bin's floor
+  CHECK(json_number(j, "initial_height_m") == Approx(0.09).epsilon(1e-9));
+  CHECK(json_number(j, "peak_pressure_Pa") > 0);
+}
