@@ -41,6 +41,10 @@ FULL = {
     # culm doe bench/decks/doe16.toml (16 Plackett-Burman runs); the xargs fallback runs the
     # same bend settings as separate processes
     "bend-batch": dict(runs=16, set=["bending.settle_time=1e-3", "bending.stroke=2e-4"], probe=True),
+    # the compaction of bonded stalk pieces in crossed layers (bench/decks/bale.toml): chains
+    # of `chain` elements, `rows` of them across, `layers` layers of each orientation
+    "bale-m": dict(chain=24, rows=92, layers=45, steps=500),
+    "bale-l": dict(chain=49, rows=188, layers=54, steps=300),
 }
 QUICK = {
     "settle-dense": dict(lattice=(4, 4, 4), steps=50, yade_steps=50),
@@ -54,6 +58,8 @@ QUICK = {
     "bend-batch": dict(runs=4, set=["bending.settle_time=1e-4", "bending.stroke=1e-5", "bending.gap=1e-5"], probe=True,
                        doe_set=['design.kind="sylvester-hadamard"', "design.runs=4", "bending.settle_time=1e-4",
                                 "bending.stroke=1e-5", "bending.gap=1e-5"]),
+    "bale-m": dict(chain=4, rows=4, layers=2, steps=50),
+    "bale-l": dict(chain=5, rows=5, layers=3, steps=50),
 }
 WORKLOADS = list(FULL)
 PEERS_OF = {
@@ -472,6 +478,27 @@ def w_capsules(name):
     culm_run(name, deck, n, cfg["steps"], 1e-6)
 
 
+BALE_PITCH, BALE_LAYER, BALE_DT = 2.6e-3, 4.0e-3, 2.0e-7   # as in bench/decks/bale.toml
+
+
+def w_bale(name):
+    cfg = CTX.sizes[name]
+    P, R, Z = cfg["chain"], cfg["rows"], cfg["layers"]
+    n = 2 * P * R * Z
+    # the chamber: the longer of a chain and a row of chains across, 8 mm to spare; the
+    # plunger 0.5 mm above the top layer
+    width = round(max(0.0052 + (P - 1) * CAPSULE_LENGTH * 1.005 + 0.005, 0.0015 + (R - 1) * BALE_PITCH + 0.00077)
+                  + 0.008, 6)
+    top = round(0.0028 + (Z - 1) * BALE_LAYER + 0.00077 + 0.0005, 6)
+    deck = os.path.join(CTX.work, f"{name}.toml")
+    render(os.path.join(HERE, "decks", "bale.toml"), deck,
+           {"x_count": toml_vec([P, R, Z]), "y_count": toml_vec([R, P, Z]), "x_hi": toml_vec([width, 0.0, 0.0]),
+            "y_hi": toml_vec([0.0, width, 0.0]), "top": toml_vec([0.0, 0.0, top])})
+    log(f"{name}: {n} elements (chains of {P}, {R} across, {Z} + {Z} crossed layers) in a {width} m chamber, "
+        f"{cfg['steps']} steps")
+    culm_run(name, deck, n, cfg["steps"], BALE_DT)
+
+
 def bend_cmd(nt, sets, out, seed=None):
     cmd = [CTX.culm, "bend", os.path.join(ROOT, "examples", "internode.toml"), "--json", "--quiet",
            "--threads", str(nt), "--out", out, "--set", "output.enabled=false"]
@@ -842,7 +869,7 @@ LOAD = []
 RUNNERS = {
     "settle-dense": w_settle, "settle-fall": w_settle, "settle-mesh": w_settle_mesh, "tube12x11": w_tube, "tube12x100": w_tube,
     "bend-internode": w_bend, "capsules-2e4": w_capsules, "capsules-2e5": w_capsules,
-    "bend-batch": w_bend_batch,
+    "bend-batch": w_bend_batch, "bale-m": w_bale, "bale-l": w_bale,
 }
 
 
