@@ -478,7 +478,7 @@ def w_capsules(name):
     culm_run(name, deck, n, cfg["steps"], 1e-6)
 
 
-BALE_PITCH, BALE_LAYER, BALE_DT = 2.6e-3, 4.0e-3, 2.0e-7   # as in bench/decks/bale.toml
+BALE_PITCH, BALE_LAYER, BALE_DT = 2.6e-3, 3.12e-3, 2.0e-7   # as in bench/decks/bale.toml
 
 
 def w_bale(name):
@@ -489,7 +489,7 @@ def w_bale(name):
     # plunger 0.5 mm above the top layer
     width = round(max(0.0052 + (P - 1) * CAPSULE_LENGTH * 1.005 + 0.005, 0.0015 + (R - 1) * BALE_PITCH + 0.00077)
                   + 0.008, 6)
-    top = round(0.0028 + (Z - 1) * BALE_LAYER + 0.00077 + 0.0005, 6)
+    top = round(0.00236 + (Z - 1) * BALE_LAYER + 0.00077 + 0.0005, 6)
     deck = os.path.join(CTX.work, f"{name}.toml")
     render(os.path.join(HERE, "decks", "bale.toml"), deck,
            {"x_count": toml_vec([P, R, Z]), "y_count": toml_vec([R, P, Z]), "x_hi": toml_vec([width, 0.0, 0.0]),

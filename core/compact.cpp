@@ -219,6 +219,8 @@ void fit_maxwell(const std::vector<double>& t, const std::vector<double>& p, dou
     const double d = s1 * see - se * se;
     if (!(std::fabs(d) > 1e-300)) { c0 = sp / s1; c1 = 0; }
     else { c0 = (see * sp - se * sep) / d; c1 = (s1 * sep - se * sp) / d; }
+    // a pressure does not relax below zero: where the free fit's P_inf is negative, P_inf = 0
+    if (c0 < 0) { c0 = 0; c1 = see > 0 ? sep / see : 0; }
     double r = 0;
     for (std::size_t k = 0; k < n; ++k) {
       const double m = c0 + c1 * std::exp(-(t[k] - t.front()) / tt) - p[k];
@@ -227,7 +229,7 @@ void fit_maxwell(const std::vector<double>& t, const std::vector<double>& p, dou
     return r;
   };
   const double span = t.back() - t.front();
-  double lo = std::log(span * 1e-3), hi = std::log(span * 1e2), c0, c1;
+  double lo = std::log(span * 1e-3), hi = std::log(span * 1e1), c0, c1;
   const double g = 0.5 * (std::sqrt(5.0) - 1);
   for (int it = 0; it < 100; ++it) {
     const double x1 = hi - g * (hi - lo), x2 = lo + g * (hi - lo);
@@ -289,11 +291,11 @@ CompactResult run_compaction(Deck& deck, const RunOptions& opt) {
   servo.servo_spec = ServoSpec{c.axis, c.pressure * c.area, c.speed, c.gain, 0.0, 0.0};
   ServoState sv;
   const auto height = [&](double t) { return c.floor_at - (c.face_at + plunger_travel(sim, c, t)); };
-  const auto wall_load = [&](std::size_t w, double h, double& force, double& pressure) {
-    const Geometry& W = sim.geometries[static_cast<std::size_t>(c.walls[w])];
-    const Vec3 F = sim.geometry_force(c.walls[w]);
+  const auto wall_load = [&](std::size_t k, double h, double& force, double& pressure) {
+    const Geometry& W = sim.geometries[static_cast<std::size_t>(c.walls[k])];
+    const Vec3 F = sim.geometry_force(c.walls[k]);
     force = W.kind == Geometry::Plane ? -dot(F, unit(W.dir)) : norm(F);
-    const double A = c.wall_role[w] == 1 ? c.area : c.wall_width[w] > 0 ? c.wall_width[w] * h : kNaN;
+    const double A = c.wall_role[k] == 1 ? c.area : c.wall_width[k] > 0 ? c.wall_width[k] * h : kNaN;
     pressure = force / A;
   };
   const auto observe = [&]() {

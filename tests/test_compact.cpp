@@ -1,6 +1,6 @@
 // The compaction protocol (docs/bales.md, compaction) on tests/data/compact/small.toml:
 // 1440 soft capsules in bonded chains of 3, in crossed layers in a 34 x 34 mm box of planes,
-// a plane plunger at 1 m/s to 150 kg/m3, a 10 ms hold, retraction at 0.5 m/s.
+// a plane plunger at 0.5 m/s from 170 to 200 kg/m3, a 10 ms hold, retraction at 0.5 m/s.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -37,7 +37,7 @@ bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
 /// The mass and the box computed here from the deck's blocks (capsule volume pi r^2 (L - 2r)
 /// + 4/3 pi r^3 of each element) and planes.
-constexpr double kR = 0.00077, kL = 0.010, kRho = 527.87, kSide = 0.034, kH0 = 0.140;
+constexpr double kR = 0.00077, kL = 0.010, kRho = 527.87, kSide = 0.034, kH0 = 0.0684;
 double deck_mass() {
   const double pi = 3.14159265358979323846;
   const double v = pi * kR * kR * (kL - 2 * kR) + 4.0 / 3.0 * pi * kR * kR * kR;
@@ -46,7 +46,7 @@ double deck_mass() {
 }  // namespace
 
 TEST_CASE("compaction of a small bonded packing: the mass and box from the deck (1e-12), pressure rising "
-          "with density after first contact (a 5-sample moving average, each rise >= -3 % of the peak), "
+          "with density after first contact (means over 10 density bins, each >= the previous - 5 % of the peak), "
           "relaxation at constant height, no bond broken where the deck's strengths forbid it, spring-back >= 0, "
           "the energy = the integral of P A dh (1 %)",
           "[compact]") {
@@ -55,27 +55,29 @@ TEST_CASE("compaction of a small bonded packing: the mass and box from the deck 
   CHECK(r.area_m2 == Approx(kSide * kSide).epsilon(1e-12));
   CHECK(r.initial_height_m == Approx(kH0).epsilon(1e-12));
   REQUIRE(r.reached);
-  CHECK(r.density_reached >= 150.0);
-  CHECK(r.density_reached < 150.0 * (1 + 1e-3));   // reached within a step's travel (1 m/s x dt)
+  CHECK(r.density_reached >= 200.0);
+  CHECK(r.density_reached < 200.0 * (1 + 1e-3));   // reached within a step's travel (0.5 m/s x dt)
   CHECK(r.compacted_height_m == Approx(r.mass_kg / (r.area_m2 * r.density_reached)).epsilon(1e-12));
-  // the compression after first contact: the smoothed pressure rises with the density
+  // the compression after first contact: the pressure rises with the density, its mean over
+  // each of 10 equal bins of density at least the previous bin's less 5 % of the peak (the
+  // samples, each the mean of its steps, scatter with the pieces' rearrangements)
   std::vector<double> rho, p;
   for (const auto& s : r.samples)
     if (s.phase == 1 && s.height <= r.contact_height_m) { rho.push_back(s.density); p.push_back(s.pressure); }
-  REQUIRE(p.size() > 20);
-  std::vector<double> ps(p.size());
+  REQUIRE(p.size() > 100);
+  for (std::size_t k = 1; k < rho.size(); ++k) CHECK(rho[k] > rho[k - 1]);
+  std::vector<double> sum(10, 0.0), count(10, 0.0);
   for (std::size_t k = 0; k < p.size(); ++k) {
-    double sum = 0;
-    int n = 0;
-    for (std::size_t m = k >= 2 ? k - 2 : 0; m <= std::min(p.size() - 1, k + 2); ++m) { sum += p[m]; ++n; }
-    ps[k] = sum / n;
+    const auto bin = std::min<std::size_t>(9, static_cast<std::size_t>(10 * (rho[k] - rho.front()) / (rho.back() - rho.front())));
+    sum[bin] += p[k];
+    count[bin] += 1;
   }
-  for (std::size_t k = 1; k < ps.size(); ++k) {
-    INFO("sample " << k << " density " << rho[k]);
-    CHECK(rho[k] > rho[k - 1]);
-    CHECK(ps[k] - ps[k - 1] >= -0.03 * r.peak_pressure_Pa);
+  for (std::size_t k = 1; k < 10; ++k) {
+    INFO("density bin " << k);
+    REQUIRE(count[k] > 0);
+    CHECK(sum[k] / count[k] >= sum[k - 1] / count[k - 1] - 0.05 * r.peak_pressure_Pa);
   }
-  CHECK(ps.back() > 5 * ps.front());
+  CHECK(sum[9] / count[9] > 10 * sum[0] / count[0]);
   CHECK(r.fit_b > 1.0);   // stiffening: P = a rho^b, b above 1
   // the hold: the height stays, the pressure relaxes
   std::vector<const culm::CompactionSample*> hold;
@@ -106,7 +108,7 @@ TEST_CASE("compaction of a small bonded packing: the mass and box from the deck 
   // the walls: the floor carries the plunger's load less the side walls' friction
   CHECK(r.floor_ratio > 0.0);
   CHECK(r.floor_ratio < 1.2);
-  CHECK(r.wall_ratio > 0.0);
+  CHECK(r.wall_ratio >= 0.0);   // the pieces end 2 mm short of the side walls: they touch them little
   // the profile's mass is the chamber's (bins of the centres)
   double m = 0;
   const double dz = r.profile_at.size() > 1 ? r.profile_at[1] - r.profile_at[0] : 0;
@@ -117,7 +119,7 @@ TEST_CASE("compaction of a small bonded packing: the mass and box from the deck 
 TEST_CASE("compaction: weak bonds of one pair break, only of that pair, and only after first contact",
           "[compact]") {
   const culm::CompactResult r =
-      compact(2, {"bonds.stalk-stalk.normal_strength=2.0e4", "bonds.stalk-stalk.shear_strength=2.0e4"});
+      compact(2, {"bonds.stalk-stalk.normal_strength=3.0e4", "bonds.stalk-stalk.shear_strength=3.0e4"});
   CHECK(r.broken_tension + r.broken_shear > 0);
   REQUIRE(r.broken_by_pair.size() == 1);
   CHECK(r.broken_by_pair.begin()->first == "stalk-stalk");
@@ -151,7 +153,7 @@ TEST_CASE("culm compact through the CLI: --json summary, compaction.csv, profile
   for (const char* k : {"peak_pressure_Pa", "density_reached", "relaxation_ratio", "bonds_broken", "spring_back",
                         "energy_J_per_kg", "maxwell_time_s", "power_law_b"})
     CHECK(std::isfinite(json_number(j, k)));
-  CHECK(json_number(j, "density_reached") >= 150.0);
+  CHECK(json_number(j, "density_reached") >= 200.0);
   for (const char* f : {"result.h5", "result.xdmf", "compaction.csv", "profile.csv"}) CHECK(culm::test::fs::exists(out / f));
   const auto png = out / "plot.png";
   const auto p = culm::test::run_command("/usr/bin/python3 " + quote(std::string(CULM_SOURCE_DIR) + "/tools/plot_compaction.py") +

@@ -43,10 +43,12 @@ def maxwell(t, p):
     s = t - t[0]
     span = s[-1]
     best = None
-    for tau in np.exp(np.linspace(math.log(span * 1e-3), math.log(span * 1e2), 2000)):
+    for tau in np.exp(np.linspace(math.log(span * 1e-3), math.log(span * 1e1), 2000)):
         e = np.exp(-s / tau)
         A = np.vstack([np.ones_like(e), e]).T
         c, *_ = np.linalg.lstsq(A, p, rcond=None)
+        if c[0] < 0:   # a pressure does not relax below zero: P_inf = 0
+            c = np.array([0.0, float(e @ p) / float(e @ e)])
         r = float(np.sum((A @ c - p) ** 2))
         if best is None or r < best[0]:
             best = (r, tau, c)
