@@ -173,7 +173,7 @@ TEST_CASE("culm compact through the CLI: --json summary, compaction.csv, profile
 TEST_CASE("compaction: bad [compaction] keys exit 2 naming the key, with nothing written", "[compact][cli]") {
   ScratchDir dir("compact_bad");
   const auto out = dir.path / "out";
-  for (const std::string set : {"compaction.plunger=\"lid\"", "compaction.plunger=\"x0\"",
+  for (const std::string set : {"compaction.plunger=\"lid\"", "compaction.plunger=3",
                                 "compaction.speed=-1", "compaction.mode=\"fast\"", "compaction.mode=\"servo\"",
                                 "compaction.density=10", "compaction.density=0", "compaction.hold_tme=0.1",
                                 "compaction.tolerance=1.5", "compaction.profile_bins=0"}) {
