@@ -224,3 +224,26 @@ TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments)
   CHECK(json_number(j, "initial_height_m") == Approx(0.09).epsilon(1e-9));
   CHECK(json_number(j, "peak_pressure_Pa") > 0);
 }
+
+TEST_CASE("[output] compression = 4 writes frames equal to the uncompressed ones (rtol 0) and deflated; "
+          "frames = false writes the series and no frame",
+          "[compact][cli][output]") {
+  ScratchDir dir("compact_frames");
+  const std::string deck = quote(std::string(CULM_SOURCE_DIR) + "/examples/settle.toml");
+  const std::string common = " --set simulation.duration=0.01 --set output.interval=0.005 --quiet --threads 1";
+  const auto plain = dir.path / "plain", packed = dir.path / "packed", series = dir.path / "series";
+  REQUIRE(run_culm("run " + deck + common + " --out " + quote(plain.string())).exit_code == 0);
+  REQUIRE(run_culm("run " + deck + common + " --set output.compression=4 --out " + quote(packed.string())).exit_code == 0);
+  REQUIRE(run_culm("run " + deck + common + " --set output.frames=false --out " + quote(series.string())).exit_code == 0);
+  const auto same = culm::test::run_command("/usr/bin/python3 " + quote(std::string(CULM_SOURCE_DIR) + "/tools/compare_results.py") +
+                                            " " + quote((plain / "result.h5").string()) + " " +
+                                            quote((packed / "result.h5").string()) + " --rtol 0");
+  INFO(same.output);
+  CHECK(same.exit_code == 0);
+  const auto filters = culm::test::run_command("h5dump -p -H -d /frames/000001/position " + quote((packed / "result.h5").string()));
+  CHECK(filters.output.find("DEFLATE") != std::string::npos);
+  CHECK(filters.output.find("SHUFFLE") != std::string::npos);
+  const auto listing = culm::test::run_command("h5ls -r " + quote((series / "result.h5").string()));
+  CHECK(listing.output.find("/frames/000000") == std::string::npos);
+  CHECK(listing.output.find("/series/kinetic_energy") != std::string::npos);
+}
