@@ -6,6 +6,7 @@
 #include <tuple>
 
 #include "core/bend.hpp"
+#include "core/limits.hpp"
 
 namespace culm {
 
@@ -13,10 +14,15 @@ bool is_bend_deck(const Deck& deck) {
   // a bending deck may leave [sample] and [bending] to their defaults; a scene has a
   // duration, templates or particles, which a bending deck has not
   if (deck.find("sample") || deck.find("bending")) return true;
-  for (const char* k : {"simulation.duration", "templates", "particles", "blocks", "data_files"})
+  for (const char* k : {"simulation.duration", "templates", "particles", "blocks", "data_files", "stalk_fill"})
     if (deck.find(k)) return false;
   return true;
 }
+
+namespace {
+/// The most elements of a stalk fill that `culm check` places; a larger one it sizes.
+constexpr double kCheckFillLimit = 2e6;
+}  // namespace
 
 CheckReport check_deck(Deck& deck, long seed) {
   Simulation sim;
@@ -31,6 +37,8 @@ CheckReport check_deck(Deck& deck, long seed) {
     duration = bs.rig.settle_time + (bs.rig.gap + bs.rig.stroke) / bs.rig.speed;
   } else {
     apply_seed(deck, seed);
+    // a stalk fill above this is sized from its target, not placed (a sample stands for it)
+    ps.fill_build_limit = kCheckFillLimit;
     build_scene(deck, sim, ps);
     limits::check_run(deck, sim, run_length(ps), ps.velocity_keys);
     duration = ps.duration;
@@ -43,7 +51,30 @@ CheckReport check_deck(Deck& deck, long seed) {
   os << "# resolved deck: " << deck.file << "\n" << deck.text() << "\n";
   os << "# derived\n";
   os << "kind: " << (bend ? "bending test (" + bs.kind + " sample, phi0 " + std::to_string(bs.phi0 * 180 / math::pi) + " deg)" : std::string("scene")) << "\n";
-  os << "elements: " << sim.particles.size() << "\n";
+  // the elements of the run: a fill too large for the check counts as estimated
+  double elements = static_cast<double>(sim.particles.size());
+  for (std::size_t f = 0; f < ps.fills.size(); ++f) {
+    const FillResult& r = ps.fills[f];
+    const FillEstimate& e = ps.fill_estimates[f];
+    os << "stalk_fill[" << f << "]: ";
+    if (ps.fill_sampled[f]) {
+      elements += e.elements - static_cast<double>(r.elements);
+      os << "about " << e.stalks << " stalks, " << e.elements << " elements, " << e.mass
+         << " kg from its target (not placed: over " << kCheckFillLimit
+         << " elements; a sample of " << r.stalks << " stalks stands for it below)\n";
+    } else {
+      os << r.stalks << " stalks, " << r.elements << " elements, " << r.mass << " kg, solid fraction "
+         << r.solid_fraction() << ", bulk density " << r.bulk_density() << " kg/m3 of its region";
+      if (r.layers > 0) os << ", " << r.layers << " layers";
+      os << "\n";
+    }
+  }
+  os << "elements: " << sim.particles.size();
+  if (elements != static_cast<double>(sim.particles.size())) os << " built, " << elements << " in the run";
+  os << "\n";
+  os << "memory: about " << limits::bytes_text(elements * limits::kBytesPerElement) << " (at most "
+     << limits::kBytesPerElement << " bytes per element; this machine has "
+     << limits::bytes_text(limits::machine_memory()) << ")\n";
   // element classes: material, radius, length
   std::map<std::tuple<int, double, double>, std::pair<Index, Index>> classes;
   for (Index k = 0; k < sim.particles.size(); ++k) {
@@ -81,14 +112,15 @@ CheckReport check_deck(Deck& deck, long seed) {
   os << "output frames: " << frames << " (at most)\n";
   // nominal single-core rate for this kind of work, measured in bench/ (README)
   const double rate = 5e6;
-  os << "estimated run time: " << steps * sim.particles.size() / rate << " s on one core (at " << rate
+  os << "estimated run time: " << steps * elements / rate << " s on one core (at " << rate
      << " element-steps/s)\n";
   CheckReport r;
   r.text = os.str();
   r.json.str("deck", deck.file).str("kind", bend ? "bend" : "scene").num("elements", sim.particles.size())
       .num("bonds", sim.bonds.size()).num("rayleigh_dt", ti.rayleigh_min).num("stable_dt", ti.stable_bound())
       .num("dt", sim.dt()).num("steps", steps).num("frames", frames)
-      .num("estimated_wall_s", steps * sim.particles.size() / rate);
+      .num("estimated_wall_s", steps * elements / rate).num("run_elements", elements)
+      .num("estimated_bytes", elements * limits::kBytesPerElement);
   return r;
 }
 

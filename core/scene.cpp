@@ -534,6 +534,27 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
     if (path.is_relative()) path = std::filesystem::path(deck.file).parent_path() / path;
     read_lammps_data(path.string(), sim, type);
   }
+  // stalk fills (core/stalk_fill.hpp): each clear of the stalks of the fills before it
+  {
+    std::vector<FillEnvelope> placed;
+    int index = 0;
+    for (Section& s : root.tables("stalk_fill")) {
+      StalkFillSpec spec = read_stalk_fill(s, sim, setup.seed, index++, setup.bond_factor);
+      const FillEstimate est = estimate_fill(spec);
+      const bool sample = est.elements > setup.fill_build_limit;
+      if (sample) {
+        spec.target = StalkFillSpec::Count;
+        spec.target_value = std::min(est.stalks, 20.0);
+      }
+      setup.fill_estimates.push_back(est);
+      setup.fill_sampled.push_back(sample);
+      setup.fills.push_back(fill_stalks(deck, sim, spec, placed));
+    }
+    if (!sim.bond_group.empty()) {
+      sim.bond_group.resize(static_cast<std::size_t>(sim.particles.size()), 0);
+      sim.bond_scale.resize(static_cast<std::size_t>(sim.particles.size()), 1.0);
+    }
+  }
   // groups: settings for the particles whose ids lie in a range, applied once every
   // particle exists (a data file's lines carry no fixed flag or load; LAMMPS would set them
   // by group too)
@@ -582,7 +603,7 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
                                                     geometry_keys[h] + " (" + deck.where(geometry_keys[h] + ".name") +
                                                     "): expected a name of its own");
   root.done();
-  if (sim.particles.size() == 0) throw DeckError(deck.file + ": the scene has no particles ([[particles]] or [[blocks]])");
+  if (sim.particles.size() == 0) throw DeckError(deck.file + ": the scene has no particles ([[particles]], [[blocks]] or [[stalk_fill]])");
   finish_physics(deck, sim, setup);
 }
 

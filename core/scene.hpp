@@ -2,7 +2,7 @@
 /// \file scene.hpp
 /// From a deck to a Simulation: the physics sections shared by every deck
 /// ([simulation], [materials], [contacts], [bonds], [templates]) and the scene sections of
-/// `culm run` ([[particles]], [[blocks]], [[planes]], [[rollers]], [[meshes]], [output]).
+/// `culm run` ([[particles]], [[blocks]], [[stalk_fill]], [[planes]], [[rollers]], [[meshes]], [output]).
 #include <cstdint>
 #include <map>
 #include <string>
@@ -10,6 +10,7 @@
 
 #include "core/deck.hpp"
 #include "core/simulation.hpp"
+#include "core/stalk_fill.hpp"
 
 namespace culm {
 
@@ -34,6 +35,13 @@ struct PhysicsSetup {
   std::vector<std::pair<int, int>> unbonded;
   /// The deck key of each geometry's velocity (limits::check_run; "" for none).
   std::vector<std::string> velocity_keys;
+  /// [[stalk_fill]]: what each fill placed, and its estimate from the target.
+  std::vector<FillResult> fills;
+  std::vector<FillEstimate> fill_estimates;
+  /// A fill estimated above this many elements is not placed: a sample of a few stalks
+  /// stands for it (fill_sampled), so that `culm check` sizes a fill too large to build.
+  double fill_build_limit = 1e300;
+  std::vector<bool> fill_sampled;
 };
 
 /// `--seed N` (N >= 0; -1: none): simulation.seed = N in the deck itself, so that the

@@ -130,7 +130,12 @@ BondIndex Simulation::add_bond(int a, int b) {
   const kernels::Segment sb = kernels::capsule_segment(P.x[b], bx, P.hl[b]);
   const kernels::SegmentParams sp = kernels::closest_segment_params(sa.P, sa.d, sb.P, sb.d);
   const int ta = P.type[a], tb = P.type[b];
-  const BondPairParams& bp = tables.bond[tables.idx(P.world[a], ta, tb)];
+  BondPairParams bp = tables.bond[tables.idx(P.world[a], ta, tb)];
+  if (!bond_scale.empty()) {
+    const double f = 0.5 * (bond_scale[static_cast<std::size_t>(a)] + bond_scale[static_cast<std::size_t>(b)]);
+    bp.normal_stiffness *= f;
+    bp.shear_stiffness *= f;
+  }
   // the disk radius from the smaller cap radius, or contact radius (docs/fidelity.md), and
   // the reach of a bond that acts while the contact radii overlap
   const BondModel& bm = settings.bond_model;
@@ -158,6 +163,7 @@ Index Simulation::create_bonds_by_contact(double factor, std::vector<std::pair<i
   for (Index i = 0; i < P.size(); ++i) {
     for (Index e = off[i]; e < off[i + 1]; ++e) {
       const int j = nbr[e];
+      if (!bond_group.empty() && bond_group[static_cast<std::size_t>(i)] != bond_group[static_cast<std::size_t>(j)]) continue;
       const bool tabled = tables.bond[tables.idx(P.world[i], P.type[i], P.type[j])].defined;
       if (!tabled && !untabled) continue;
       const Vec3 ai = kernels::particle_axis(P.q[i]), aj = kernels::particle_axis(P.q[j]);

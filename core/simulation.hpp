@@ -75,6 +75,14 @@ class Simulation {
   BondStore bonds;
   Tables tables;
   std::vector<Geometry> geometries;
+  /// What bond creation needs to know of a stalk fill (core/stalk_fill.hpp), host only and
+  /// read only by create_bonds_by_contact and add_bond; empty for every other scene, which
+  /// then bonds as before. bond_group[k]: the body particle k belongs to (a stalk: >= 1;
+  /// 0: none); create_bonds_by_contact bonds only pairs of one group, so that stalks that
+  /// touch are never bonded to one another. bond_scale[k]: the factor on the stiffnesses
+  /// of particle k's bonds (the stalk's stiffness taper); a bond takes the mean of its two.
+  std::vector<int> bond_group;
+  std::vector<double> bond_scale;
   Settings settings;
   /// Whether a step on the host takes the pairs, bonds and the final pass in one sweep over
   /// the particles, a stretch of them a thread (kernels::sweep_steps, bitwise the three
@@ -132,9 +140,10 @@ class Simulation {
   /// Bonds between pairs whose surface gap is within (factor - 1)(r_i + r_j), for every
   /// pair of types with bond parameters (docs/model.md 3.5). Returns the number created.
   /// untabled, where given, receives the type pairs (a <= b) with pairs that close but no
-  /// parameters.
+  /// parameters. Where bond_group is set, only pairs of one group bond.
   Index create_bonds_by_contact(double factor, std::vector<std::pair<int, int>>* untabled = nullptr);
-  /// One explicit bond between particles a and b (anchors at the closest axis points).
+  /// One explicit bond between particles a and b (anchors at the closest axis points),
+  /// its stiffnesses scaled by bond_scale where that is set.
   BondIndex add_bond(int a, int b);
 
   double time() const { return time_; }
