@@ -326,6 +326,7 @@ StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t s
   if (!(norm(dir) > 0)) s.fail("direction", "expected a non-zero vector");
   f.direction = unit(dir);
   f.cone_angle = s.number("cone_degrees", 10.0, Range::closed(0.0, 90.0)) * pi / 180.0;
+  f.spread = s.number("spread_degrees", 180.0, Range::closed(0.0, 180.0)) * pi / 180.0;
   const std::string placement = s.text("placement", f.orientation == StalkFillSpec::Planar ? "layers" : "random",
                                        {"layers", "random"});
   f.layers = placement == "layers";
@@ -394,6 +395,8 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
   const double layer = 2.0 * env_max + f.gap;
   int layer_index = 0;
   const auto layer_level = [&](int k) { return s_lo + 0.5 * f.gap + env_max + k * layer; };
+  // each layer's (or, at random, the fill's) mean direction in the plane
+  double theta0 = 2.0 * pi * U(rng);
 
   struct Placed { StalkPiece piece; StalkPose pose; };
   std::vector<Placed> made;
@@ -415,7 +418,7 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
         pose.center = c;
         Vec3 bu, bv;
         if (f.orientation == StalkFillSpec::Planar) {
-          const double th = 2.0 * pi * U(rng);
+          const double th = f.spread >= pi ? 2.0 * pi * U(rng) : theta0 + f.spread * (2.0 * U(rng) - 1.0);
           pose.tangent = std::cos(th) * pu + std::sin(th) * pv;
           pose.normal = (U(rng) < 0.5 ? 1.0 : -1.0) * cross(f.direction, pose.tangent);
         } else {
@@ -459,8 +462,12 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
       }
       if (done) break;
       // this layer (or the region) takes no more
-      if (f.layers && layer_level(layer_index + 1) + env_max + 0.5 * f.gap <= s_hi) ++layer_index;
-      else full = true;
+      if (f.layers && layer_level(layer_index + 1) + env_max + 0.5 * f.gap <= s_hi) {
+        ++layer_index;
+        theta0 = 2.0 * pi * U(rng);
+      } else {
+        full = true;
+      }
     }
     if (full) break;
   }

@@ -58,6 +58,9 @@ struct StalkFillSpec {
   enum Orientation { Isotropic, Planar, Cone } orientation = Planar;
   Vec3 direction{0, 0, 1};          ///< planar: the layers' normal; cone: the cone's axis
   double cone_angle = 0;            ///< half angle (rad)
+  /// Planar fills: the stalks' angles within +-spread of a direction drawn for each layer
+  /// (rad; pi: at random in the plane).
+  double spread = 0;
   bool layers = true;               ///< planar fills: in layers (else random insertion)
   double gap = 0;                   ///< least clearance between two stalks (m)
   long attempts = 0;                ///< failed tries in a row after which a layer, or the region, is full

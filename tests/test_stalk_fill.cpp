@@ -116,6 +116,11 @@ void sum_elements(const Simulation& sim, double& mass, double& volume) {
   }
 }
 
+/// A fill of the box [0, max]: its keys `head`, then the region, then `tail`.
+std::string box_fill(const std::string& head, const std::string& max, const std::string& tail) {
+  return "[[stalk_fill]]\n" + head + "[stalk_fill.region]\nmin = [0.0, 0.0, 0.0]\nmax = " + max + "\n" + tail;
+}
+
 const char* kSmallChopped = R"(
 [[stalk_fill]]
 count = 60
@@ -291,19 +296,14 @@ value = 2.0
 
 TEST_CASE("stalk fill: mass and solid-fraction targets, bulk density from the elements", "[stalk_fill]") {
   Built b;
-  build(b, R"(
-[[stalk_fill]]
-mass = 0.02
-[stalk_fill.region]
-min = [0.0, 0.0, 0.0]
-max = [0.1, 0.1, 0.1]
+  build(b, box_fill("mass = 0.02\n", "[0.1, 0.1, 0.1]", R"(
 [stalk_fill.length]
 value = 0.6
 [stalk_fill.pieces]
 distribution = "table"
 lengths = [0.05, 0.07, 0.1]
 weights = [1.0, 1.0, 2.0]
-)");
+)"));
   double mass = 0, volume = 0;
   sum_elements(b.sim, mass, volume);
   const culm::FillResult& r = b.setup.fills[0];
@@ -344,6 +344,28 @@ value = 0.08
       CHECK(std::fabs(tip.z) + P.radius[k] <= 0.05 + 1e-12);
     }
   }
+}
+
+TEST_CASE("stalk fill: planar layers, their stalks within the spread of the layer's direction", "[stalk_fill]") {
+  Built b;
+  build(b, box_fill("count = 80\nspread_degrees = 5\n", "[0.3, 0.3, 0.0235]", "[stalk_fill.length]\nvalue = 0.1\n"));
+  const culm::ParticleStore& P = b.sim.particles;
+  // layers 7.785 mm thick (outer diameter 7.685 mm and the gap) from z = 0: the element
+  // axes lie in the plane z = const of their layer, within 2 x 5 degrees of one another
+  REQUIRE(b.setup.fills[0].stalks == 80);
+  CHECK(b.setup.fills[0].layers >= 2);
+  std::map<int, std::vector<Vec3>> by_layer;
+  for (Index k = 0; k < P.size(); ++k) {
+    const Vec3 a = culm::math::axis_z(P.q[k]);
+    CHECK(std::fabs(a.z) < 1e-12);
+    // the layer of the element's ring centre: its stalk's axis height
+    by_layer[static_cast<int>(std::floor(P.x[k].z / 7.785e-3))].push_back(a);
+  }
+  for (const auto& kv : by_layer)
+    for (const Vec3& a : kv.second) {
+      const double c = std::fabs(culm::math::dot(a, kv.second.front()));
+      CHECK(c >= std::cos(10.0 * kPi / 180) - 1e-12);
+    }
 }
 
 TEST_CASE("stalk fill: the same fill bit for bit at 1 and 2 threads", "[stalk_fill]") {
