@@ -10,6 +10,8 @@ namespace {
 const ModelProfile kProfiles[] = {
     {"culm-1", "culm's model before docs/fidelity.md: Hertz-Mindlin overlaid on bonded pairs, body-fixed anchors",
      true, true, true, 0.0, 1.1, "anchors", "cap", "unlimited", "potyondy-cundall"},
+    {"edem", "culm-1 with EDEM's bond range: a bond acts only while the contact radii of its elements overlap",
+     true, true, true, 0.0, 1.1, "anchors", "cap", "contact-radius", "potyondy-cundall"},
 };
 }  // namespace
 

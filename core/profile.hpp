@@ -4,7 +4,8 @@
 /// choose among the bond model's alternatives where EDEM's behaviour is not documented. A
 /// deck selects one with `[model] profile = "NAME"`; a [bonds] key it sets itself overrides
 /// the profile's value. "culm-1" is culm's model before the investigation of
-/// docs/fidelity.md: a deck that names it gives the results it gave then.
+/// docs/fidelity.md: a deck that names it gives the results it gave then. "edem" is the
+/// alternative that reproduces the paper's node screening best (docs/fidelity.md 6).
 #include <string>
 #include <vector>
 

@@ -457,3 +457,159 @@ TEST_CASE("failure: internode sample with the example parameters: no bond breaks
   CHECK(u.shear < 1.0);
   CHECK(u.tension > 0.05);  // the bonds carry the bending
 }
+
+// ------------------------------------------------------------------------------------
+// The "edem" profile (docs/fidelity.md): a bond acts only while the contact radii of its
+// elements overlap (`range = "contact-radius"`).
+namespace {
+
+/// One internode-node interface of the node sample under the moment M = F a / 2 of the
+/// constant-moment span (a = (L_s - L_l) / 2): the two rings turn as rigid bodies by theta
+/// about a neutral axis at height e; the tip-to-tip bond k at height z_k is compressed by
+/// theta (z_k - e) (force S_n A per m, bending moment S_n I theta) and, once its tips'
+/// initial gap g0 has closed, the overlaid Hertz contact adds 4/3 E* sqrt(R*) d^1.5 (R* and
+/// E* of the two elements, docs/model.md 2); e balances the axial forces. The convex-side
+/// bond, lowest at z_min, is lost once it has opened by u_c = f_c (r_i + r_j) - d0 (d0 the
+/// anchors' initial distance): the load at which that happens is F = 2 M(theta_c) / a.
+struct InterfaceModel {
+  std::vector<double> z;   ///< the bonds' heights (m), from the sample's axis
+  double Sn = 0, A = 0, I = 0, Es = 0, Rs = 0, g0 = 0, uc = 0, arm = 0;
+  bool hertz = true;
+
+  double pair_force(double u) const {
+    double f = Sn * A * u;
+    if (hertz && u > g0) f += 4.0 / 3.0 * Es * std::sqrt(Rs) * std::pow(u - g0, 1.5);
+    return f;
+  }
+  double axis(double theta) const {
+    double lo = -1e-2, hi = 1e-2;  // the axial sum decreases with e
+    for (int it = 0; it < 80; ++it) {
+      const double e = 0.5 * (lo + hi);
+      double s = 0;
+      for (double zk : z) s += pair_force(theta * (zk - e));
+      (s > 0 ? lo : hi) = e;
+    }
+    return 0.5 * (lo + hi);
+  }
+  double moment(double theta) const {
+    const double e = axis(theta);
+    double M = static_cast<double>(z.size()) * Sn * I * theta;
+    for (double zk : z) M += pair_force(theta * (zk - e)) * (zk - e);
+    return M;
+  }
+  /// The load F at which the convex-side bond reaches u_c.
+  double load_at_loss() const {
+    const double zmin = *std::min_element(z.begin(), z.end());
+    double lo = 0, hi = 1.0;
+    for (int it = 0; it < 80; ++it) {
+      const double th = 0.5 * (lo + hi);
+      (th * (axis(th) - zmin) < uc ? lo : hi) = th;
+    }
+    return 2 * moment(0.5 * (lo + hi)) / arm;
+  }
+};
+
+InterfaceModel interface_model(const std::vector<std::string>& sets) {
+  Deck deck = Deck::load(kExamples + "node.toml", sets);
+  culm::Simulation sim;
+  culm::BendSetup setup;
+  culm::build_bend(deck, sim, setup);
+  auto num = [&](const std::string& k) { return deck_number("node", sets, k); };
+  const auto& P = sim.particles;
+  // the bonds between an internode (r = 0.77 mm) and a node ring element (0.79 mm) at x > 0
+  InterfaceModel m;
+  double zc = 0, d0 = 0, ri = 0, rj = 0;
+  std::vector<double> z;
+  for (culm::Index k = 0; k < sim.bonds.size(); ++k) {
+    const culm::Index i = sim.bonds.i[k], j = sim.bonds.j[k];
+    const double a = std::min(P.radius[i], P.radius[j]), b = std::max(P.radius[i], P.radius[j]);
+    if (!(a < 0.78e-3 && b > 0.78e-3 && b < 1e-3)) continue;
+    const double xm = 0.5 * (P.x[i].x + P.x[j].x);
+    if (xm < 0) continue;
+    const culm::math::Vec3 ai = culm::math::rotate(P.q[i], culm::math::Vec3{0, 0, 1}),
+                           aj = culm::math::rotate(P.q[j], culm::math::Vec3{0, 0, 1});
+    double d = 1e9;
+    for (int si : {-1, 1})
+      for (int sj : {-1, 1}) d = std::min(d, culm::math::norm((P.x[i] + si * P.hl[i] * ai) - (P.x[j] + sj * P.hl[j] * aj)));
+    d0 += d;
+    ri = a;
+    rj = b;
+    z.push_back(0.5 * (P.x[i].z + P.x[j].z));
+  }
+  REQUIRE(z.size() == 12);
+  for (double zk : z) zc += zk / 12;
+  for (double zk : z) m.z.push_back(zk - zc);
+  d0 /= 12;
+  const double fc = num("bonds.contact_radius_factor"), bds = num("bonds.internode-node.disk_scale");
+  m.Sn = num("bonds.internode-node.normal_stiffness");
+  m.A = kPi * std::pow(bds * ri, 2);
+  m.I = kPi * std::pow(bds * ri, 4) / 4;
+  const double Ei = num("materials.internode.youngs_modulus"), ni = num("materials.internode.poisson"),
+               En = num("materials.node.youngs_modulus"), nn = num("materials.node.poisson");
+  m.Es = 1.0 / ((1 - ni * ni) / Ei + (1 - nn * nn) / En);
+  m.Rs = ri * rj / (ri + rj);
+  m.g0 = d0 - (ri + rj);
+  m.uc = fc * (ri + rj) - d0;
+  m.arm = 0.5 * (num("bending.support_span") - num("bending.loading_span"));
+  return m;
+}
+
+}  // namespace
+
+TEST_CASE("edem profile: the node sample's F_B is the load at which the convex-side internode-node bond leaves its "
+          "range, from beam theory with the interface's compliance (bonds and tip Hertz), within 10 % at S_N,I-N = "
+          "5e10 and 1e11 N/m^3, the ratio of the two within 5 % (culm-1: no bond lost, F_B at the stroke's end); the "
+          "bonds go mostly on the convex side, with abrupt drops, in one piece",
+          "[bend][slow][fidelity]") {
+  // phi0 = 0, the I-N strengths out of reach: the bonds are lost by their range alone
+  const std::vector<std::string> base = {"model.profile=edem", "sample.rotation=fixed", "sample.phi0_deg=0",
+                                         "bonds.internode-node.normal_strength=1e12",
+                                         "bonds.internode-node.shear_strength=1e12"};
+  std::vector<double> measured, predicted;
+  for (const char* sn : {"5e10", "1e11"}) {
+    const auto sets = base + std::vector<std::string>{std::string("bonds.internode-node.normal_stiffness=") + sn};
+    const InterfaceModel m = interface_model(sets);
+    const BendResult r = bend("node", sets + coarse(0.2, 8e-3));
+    const auto it = r.broken_by_pair.find("internode-node");
+    const long in = it == r.broken_by_pair.end() ? 0 : static_cast<long>(it->second);
+    predicted.push_back(m.load_at_loss());
+    measured.push_back(r.F_max_N);
+    InterfaceModel bonds_only = m;
+    bonds_only.hertz = false;
+    std::printf("[bend edem] node, S_N,I-N = %s: F_B %.2f N at %.2f mm, beam theory %.2f N (bonds alone %.2f N; u_c "
+                "%.4g mm, tip gap %.3g um), %ld I-N bonds lost (%lld on the tension side), %d drops, %d pieces\n",
+                sn, r.F_max_N, r.deflection_at_max_mm, predicted.back(), bonds_only.load_at_loss(), m.uc * 1e3,
+                m.g0 * 1e6, in, static_cast<long long>(r.broken_tension_side), r.force_drops, r.pieces);
+    INFO("S_N,I-N = " << sn);
+    CHECK(in >= 1);   // lost at the interface the model describes
+    CHECK(r.deflection_at_max_mm < 8.0 - 0.2);
+    // the paper's failure mode at this softer interface: bonds lost mostly on the convex side,
+    // abrupt drops, the concave side holds (one piece)
+    CHECK(2 * r.broken_tension_side > in);
+    CHECK(r.force_drops >= 1);
+    CHECK(r.pieces == 1);
+    CHECK(measured.back() == Approx(predicted.back()).epsilon(0.10));
+  }
+  CHECK(measured[1] / measured[0] == Approx(predicted[1] / predicted[0]).epsilon(0.05));
+}
+
+TEST_CASE("edem profile: the node sample with sigma_max,I-N at its low level 2e7 Pa breaks through at an "
+          "internode-node interface (12 I-N bonds, half on the tension side, abrupt drop, two pieces) before 6 mm, "
+          "as every run of the paper's node screening at that level",
+          "[bend][slow][fidelity]") {
+  const BendResult r =
+      bend("node", coarse(0.2, 6e-3) + std::vector<std::string>{"model.profile=edem", "bonds.internode-node.normal_strength=2e7"});
+  const auto it = r.broken_by_pair.find("internode-node");
+  const long in = it == r.broken_by_pair.end() ? 0 : static_cast<long>(it->second);
+  std::printf("[bend edem] node, sigma_I-N = 2e7 Pa: F_B %.2f N at %.2f mm, %ld I-N bonds broken (%lld tension side), "
+              "%d drops, %d pieces\n",
+              r.F_max_N, r.deflection_at_max_mm, in, static_cast<long long>(r.broken_tension_side), r.force_drops, r.pieces);
+  CHECK(r.pieces > 1);
+  CHECK(in == 12);
+  CHECK(r.broken_tension + r.broken_shear == 12);
+  CHECK(r.broken_tension_side >= 5);
+  CHECK(r.broken_tension_side <= 7);
+  CHECK(r.force_drops >= 1);
+  CHECK(r.deflection_at_max_mm < 6.0 - 0.2);
+  CHECK(r.force.back() < 0.1 * r.F_max_N);
+}

@@ -60,19 +60,27 @@ Index bond_of(Simulation& sim, int a, int b) {
 }  // namespace
 
 TEST_CASE("bond model keys: a deck's bonds keys and model profile set the model, the profile culm-1 is the "
-          "model without them, an unknown value or profile is refused naming the key",
+          "model without them, edem is culm-1 with range = contact-radius, an unknown value or profile is refused "
+          "naming the key",
           "[bonds][fidelity]") {
   Simulation plain, named, other;
   build(deck_text("", 0, 0), plain);
   build(deck_text("", 0, 0, "[model]\nprofile = \"culm-1\"\n"), named);
-  const culm::BondModel &a = plain.settings.bond_model, &b = named.settings.bond_model;
-  CHECK(plain.settings.bonded_contacts == named.settings.bonded_contacts);
-  CHECK(a.contact_rolling == b.contact_rolling);
-  CHECK(a.anchors_at_centres == b.anchors_at_centres);
-  CHECK(a.closest == b.closest);
-  CHECK(a.disk_contact_radius == b.disk_contact_radius);
-  CHECK(a.reach == b.reach);
-  CHECK(a.stress == b.stress);
+  const culm::BondModel& a = plain.settings.bond_model;
+  // the model's alternatives of two scenes agree (the bond's range aside)
+  const auto same_model = [](const Simulation& x, const Simulation& y) {
+    const culm::BondModel &p = x.settings.bond_model, &q = y.settings.bond_model;
+    CHECK(x.settings.bonded_contacts == y.settings.bonded_contacts);
+    CHECK(x.settings.bond_moment_feedback == y.settings.bond_moment_feedback);
+    CHECK(x.settings.bond_damping == y.settings.bond_damping);
+    CHECK(p.contact_rolling == q.contact_rolling);
+    CHECK(p.anchors_at_centres == q.anchors_at_centres);
+    CHECK(p.closest == q.closest);
+    CHECK(p.disk_contact_radius == q.disk_contact_radius);
+    CHECK(p.stress == q.stress);
+  };
+  same_model(plain, named);
+  CHECK(a.reach == named.settings.bond_model.reach);
   // culm-1: the overlay, rolling friction in it, body-fixed anchors, R_B from the cap
   // radius, no reach, Potyondy-Cundall's moment terms
   CHECK(plain.settings.bonded_contacts);
@@ -92,6 +100,13 @@ TEST_CASE("bond model keys: a deck's bonds keys and model profile set the model,
   CHECK(c.disk_contact_radius);
   CHECK(c.reach);
   CHECK(c.stress == K::BondStress::Printed);
+  // edem: culm-1 with the bond's range, nothing else (docs/fidelity.md 6); a deck's key overrides it
+  Simulation edem, edem_unlimited;
+  build(deck_text("", 0, 0, "[model]\nprofile = \"edem\"\n"), edem);
+  build(deck_text("range = \"unlimited\"\n", 0, 0, "[model]\nprofile = \"edem\"\n"), edem_unlimited);
+  CHECK(edem.settings.bond_model.reach);
+  CHECK_FALSE(edem_unlimited.settings.bond_model.reach);
+  same_model(plain, edem);
   for (const char* bad : {"bond_point = \"middle\"\n", "stress = \"von-mises\"\n", "range = 2.0\n"}) {
     Simulation s;
     INFO(bad);
