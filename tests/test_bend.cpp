@@ -558,8 +558,8 @@ InterfaceModel interface_model(const std::vector<std::string>& sets) {
 
 TEST_CASE("edem profile: the node sample's F_B is the load at which the convex-side internode-node bond leaves its "
           "range, from beam theory with the interface's compliance (bonds and tip Hertz), within 10 % at S_N,I-N = "
-          "5e10 and 1e11 N/m^3, the ratio of the two within 5 % (culm-1: no bond lost, F_B at the stroke's end); the "
-          "bonds go mostly on the convex side, with abrupt drops, in one piece",
+          "5e10 and 1e11 N/m^3, the ratio of the two within 5 % (culm-1: no bond lost, F_B at the stroke's end), the "
+          "bonds going mostly on the convex side, with abrupt drops, in one piece",
           "[bend][slow][fidelity]") {
   // phi0 = 0, the I-N strengths out of reach: the bonds are lost by their range alone
   const std::vector<std::string> base = {"model.profile=edem", "sample.rotation=fixed", "sample.phi0_deg=0",
