@@ -181,11 +181,12 @@ AscentResult steepest_ascent(const std::vector<AscentFactor>& factors, double ta
     res.notes.push_back("fine phase reached the cap m = " + std::to_string(opt.fine_cap) +
                         " without crossing the target");
 
-  // Choice: smallest |mean - target| among the fine rows with a valid mean.
+  // Choice: smallest |mean - target| (or the largest mean) among the fine rows with a valid mean.
   const AscentRow* chosen = nullptr;
   for (const auto& r : res.rows)
     if (r.phase == "fine" && std::isfinite(r.mean) &&
-        (!chosen || std::abs(r.mean - target) < std::abs(chosen->mean - target)))
+        (!chosen || (opt.choose_best ? r.mean > chosen->mean
+                                     : std::abs(r.mean - target) < std::abs(chosen->mean - target))))
       chosen = &r;
   if (!chosen) {
     res.final_mean = res.deviation = res.signed_deviation = nan_v;

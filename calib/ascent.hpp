@@ -39,6 +39,10 @@ struct AscentOptions {
   int fine_replicates = 2;   ///< runs per fine point
   int fine_batch = 1;        ///< fine points per evaluator call; > 1 runs ahead (results past the stop are discarded)
   int extra_coarse = 0;      ///< further coarse steps beyond the range when no coarse point reaches the target
+  /// Choose the fine point with the largest mean instead of the one closest to the target:
+  /// for a KPI that is the better the larger (the negated objective of docs/model.md 8.2,
+  /// whose target is the level at which it counts as met).
+  bool choose_best = false;
 };
 
 /// One row of the ascent table.
@@ -90,7 +94,8 @@ const char* to_string(AscentOutcome o);
 ///  3. i* = (first i with y_i >= target) - 1. A failed coarse run counts as below the target.
 ///  4. Fine: x_k(i*) + m delta_k, delta_k = Delta_k/10, m = 1..fine_cap, fine_replicates runs
 ///     each, mean of the finite runs; stop at the first mean > target.
-///  5. Choose the fine point with the smallest |mean - target| (first on ties); run it once
+///  5. Choose the fine point with the smallest |mean - target| (with choose_best: the largest
+///     mean; first on ties); run it once
 ///     more (replicate fine_replicates); report the mean of all its runs and the deviation.
 ///  6. Fallbacks: no coarse point reaches the target -> target_not_reached (after up to
 ///     extra_coarse further coarse steps beyond the range); y_0 >= target -> fine phase from
