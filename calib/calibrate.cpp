@@ -11,6 +11,9 @@
 
 #include "calib/ascent.hpp"
 #include "calib/calibrate_deck.hpp"
+#include "calib/measured.hpp"
+#include "calib/objective.hpp"
+#include "calib/refine.hpp"
 #include "calib/report.hpp"
 #include "calib/sweep.hpp"
 #include "core/run.hpp"
@@ -60,8 +63,9 @@ void describe_stage(const Calibration& c, std::size_t k, const Deck& start, cons
   const StageSpec& st = c.stages[k];
   rep.name = st.name;
   rep.target = st.target;
-  rep.response = c.response.name;
-  rep.unit = c.response.unit;
+  rep.response = st.objective.empty() ? c.response.name : "J";
+  rep.unit = st.objective.empty() ? c.response.unit : "-";
+  if (!st.objective.empty()) rep.target = 1;  // J = 1: every response one tolerance off
   rep.protocol = c.protocol->name();
   rep.command = c.protocol->command();
   rep.base = !st.base.empty() ? st.base_name
@@ -75,15 +79,23 @@ void describe_stage(const Calibration& c, std::size_t k, const Deck& start, cons
   for (const auto& f : st.factors) rep.factor_paths.push_back(f.path);
 }
 
+// The number of a run a stage screens and ascends on: the objective J ([[objective]]) or
+// the response.
+std::string stage_value(const Calibration& c, const StageSpec& st) {
+  return st.objective.empty() ? c.response.value : objective_value_name();
+}
+
 // 1. Screening: the design's runs on the stage's start deck, the mean response per design
 // row. Every row needs a valid run: the effect analysis uses them all.
 void screen(Calibrating& cal, const StageSpec& st, const Deck& start, const Design& d, StageReport& rep) {
   ScreeningRuns s = screening_runs(start, st.factors, st.equalities, d, st.design.replicates, cal.c.seeds,
                                    {st.name, "screening", st.name + "-screen", cal.c.column_paths});
   run_screening(cal.sweep, s, st.name + " screening");
+  if (!st.objective.empty())
+    for (auto& r : s.records) add_objective(st.objective, r.result);
   cal.records.insert(cal.records.end(), s.records.begin(), s.records.end());
   cal.write_results();
-  const ScreeningTable t = tabulate(s.records, d.runs(), cal.c.response.value);
+  const ScreeningTable t = tabulate(s.records, d.runs(), stage_value(cal.c, st));
   rep.screening = t.mean;
   rep.screening_replicates = t.values;
   rep.screening_pieces = t.pieces;
@@ -198,27 +210,34 @@ std::vector<double> run_points(Calibrating& cal, const StageSpec& st, const Asce
   const auto res = cal.sweep.run(runs, st.name + " " + pts.front().phase);
   std::vector<double> y;
   for (std::size_t n = 0; n < res.size(); ++n) {
-    cal.records[first + n].result = res[n];
-    y.push_back(response_of(res[n], cal.c.response.value));
+    JobResult& r = cal.records[first + n].result;
+    r = res[n];
+    if (st.objective.empty()) {
+      y.push_back(response_of(r, cal.c.response.value));
+    } else {
+      // the ascent runs on -J towards -1 (docs/model.md 8.2)
+      add_objective(st.objective, r);
+      y.push_back(-response_of(r, objective_value_name()));
+    }
   }
   cal.write_results();
   return y;
 }
 
 // The closest coarse row when the ascent had no fine phase (no verification run).
-void choose_coarse(const StageSpec& st, const std::vector<AscentFactor>& afs, StageReport& rep,
+void choose_coarse(double target, const std::vector<AscentFactor>& afs, StageReport& rep,
                    std::vector<double>& chosen) {
   double best = std::numeric_limits<double>::infinity();
   for (const auto& r : rep.ascent.rows)
-    if (std::isfinite(r.mean) && std::abs(r.mean - st.target) < best) {
-      best = std::abs(r.mean - st.target);
+    if (std::isfinite(r.mean) && std::abs(r.mean - target) < best) {
+      best = std::abs(r.mean - target);
       rep.chosen_row = r.row;
       chosen = r.values;
       rep.final_runs = r.runs;
       rep.final_mean = r.mean;
     }
   if (rep.chosen_row > 0) {
-    rep.signed_deviation = (rep.final_mean - st.target) / st.target;
+    rep.signed_deviation = (rep.final_mean - target) / std::abs(target);
     rep.deviation = std::abs(rep.signed_deviation);
     rep.ascent_notes.push_back("no fine phase: the closest coarse row (no. " + std::to_string(rep.chosen_row) +
                                ") is taken, without verification runs");
@@ -244,6 +263,8 @@ std::vector<double> ascend(Calibrating& cal, const StageSpec& st, const AscentPl
     std::vector<AscentPoint> pts;
     for (int r = 0; r <= st.ascent.fine_replicates; ++r) pts.push_back({{}, "verify", 0, r, 0});
     rep.final_runs = evaluate(pts);
+    if (!st.objective.empty())
+      for (double& v : rep.final_runs) v = -v;
     double s = 0;
     int n = 0;
     for (double v : rep.final_runs)
@@ -252,17 +273,23 @@ std::vector<double> ascend(Calibrating& cal, const StageSpec& st, const AscentPl
         ++n;
       }
     rep.final_mean = n ? s / n : nan_v;
-    rep.signed_deviation = (rep.final_mean - st.target) / st.target;
+    rep.signed_deviation = st.objective.empty() ? (rep.final_mean - st.target) / st.target : rep.final_mean - 1;
     rep.deviation = std::abs(rep.signed_deviation);
     return chosen;
   }
+  // with [[objective]] the ascent runs on -J (a factor that raises J moves down) towards
+  // J = 1 and chooses the fine point with the lowest J (docs/model.md 8.2)
+  const bool obj = !st.objective.empty();
+  const double aim = obj ? -1.0 : st.target;
   std::vector<AscentFactor> afs;
   for (std::size_t j : plan.factors)
-    afs.push_back({st.factors[j].symbol, st.factors[j].low, st.factors[j].high, rep.effects.factors[j].effect});
+    afs.push_back({st.factors[j].symbol, st.factors[j].low, st.factors[j].high,
+                   obj ? -rep.effects.factors[j].effect : rep.effects.factors[j].effect});
   const std::size_t ascent_first = cal.records.size();
   AscentOptions ao = st.ascent;
+  ao.choose_best = obj;
   if (st.fine_batch_auto) ao.fine_batch = std::max(1, cal.sweep.workers() / std::max(1, ao.fine_replicates));
-  rep.ascent = steepest_ascent(afs, st.target, evaluate, ao);
+  rep.ascent = steepest_ascent(afs, aim, evaluate, ao);
   rep.ascent_run = true;
   const AscentResult& ar = rep.ascent;
   rep.outcome = to_string(ar.outcome);
@@ -275,7 +302,18 @@ std::vector<double> ascend(Calibrating& cal, const StageSpec& st, const AscentPl
     rep.deviation = ar.deviation;
     rep.signed_deviation = ar.signed_deviation;
   } else {
-    choose_coarse(st, afs, rep, chosen);
+    choose_coarse(aim, afs, rep, chosen);
+  }
+  if (obj) {
+    // back from -J to J for the report
+    for (auto& r : rep.ascent.rows) {
+      for (double& v : r.runs) v = -v;
+      r.mean = -r.mean;
+    }
+    for (double& v : rep.final_runs) v = -v;
+    rep.final_mean = -rep.final_mean;
+    rep.signed_deviation = rep.final_mean - 1;
+    rep.deviation = std::abs(rep.signed_deviation);
   }
   // table rows; the chosen row shows every run (its fine runs and the verification)
   for (const auto& r : ar.rows) {
@@ -302,6 +340,179 @@ std::vector<double> ascend(Calibrating& cal, const StageSpec& st, const AscentPl
   return chosen;
 }
 
+// The records of the chosen point's runs (its fine runs and verification, its coarse run, the
+// midpoint deck's verification runs, or its refinement runs).
+std::vector<const RunRecord*> chosen_records(const Calibrating& cal, const StageSpec& st, const StageReport& rep) {
+  std::vector<std::string> phases;
+  int row = rep.chosen_row;
+  if (rep.refine_taken) {
+    phases = {"refine"};
+    row = rep.refine.points[static_cast<std::size_t>(rep.refine.best)].index;
+  } else if (rep.outcome == "no_ascent_factor") {
+    phases = {"verify"};
+    row = 0;
+  } else if (rep.outcome == "converged" || rep.outcome == "capped") {
+    phases = {"fine", "verify"};
+  } else {
+    phases = {"coarse"};
+  }
+  std::vector<const RunRecord*> out;
+  for (const auto& r : cal.records)
+    if (r.stage == st.name && r.run == row && r.note.empty() &&
+        std::find(phases.begin(), phases.end(), r.phase) != phases.end())
+      out.push_back(&r);
+  return out;
+}
+
+// The target of the refinement: the stage's objective, or its one target with [refine]
+// tolerance (default 1 % of the target).
+Objective refine_objective(const Calibration& c, const StageSpec& st) {
+  if (!st.objective.empty()) return st.objective;
+  Objective o;
+  const double tol = st.refine.tolerance > 0 ? st.refine.tolerance : 0.01 * std::abs(st.target);
+  o.terms.push_back({c.response, st.target, tol, 1.0, ""});
+  return o;
+}
+
+// The mean of the finite values.
+double finite_mean(const std::vector<double>& v) {
+  double s = 0;
+  int n = 0;
+  for (double x : v)
+    if (std::isfinite(x)) {
+      s += x;
+      ++n;
+    }
+  return n ? s / n : nan_v;
+}
+
+// The objective of a point from its runs: the mean of the runs' J, and whether the mean of
+// each response is within its tolerance.
+RefineValue point_value(const Objective& o, const std::vector<JobResult>& runs) {
+  std::vector<double> j;
+  for (const auto& r : runs) j.push_back(o.value(r));
+  return {finite_mean(j), o.met(mean_responses(o, runs))};
+}
+
+// 3c. The refinement (docs/model.md 8.3): a bounded Nelder-Mead on the ascent factors from
+// the chosen point when it misses the targets; its best point replaces the chosen one when it
+// meets them or has a lower objective.
+void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, StageRun& sr, std::vector<double>& chosen) {
+  StageReport& rep = sr.report;
+  if (st.objective.empty() && !st.refine.enabled) return;  // the paper's single target: nothing to add
+  const Objective o = refine_objective(cal.c, st);
+  rep.terms = o.terms;
+  std::vector<JobResult> start_runs;
+  for (const RunRecord* r : chosen_records(cal, st, rep)) start_runs.push_back(r->result);
+  rep.final_responses = mean_responses(o, start_runs);
+  rep.final_met = o.met(rep.final_responses);
+  if (!st.refine.enabled) return;
+  if (plan.factors.empty() || chosen.size() != plan.factors.size()) {
+    rep.refine_note = "No refinement: there is no ascent factor to move.";
+    return;
+  }
+  const RefineValue start = point_value(o, start_runs);
+  if (start.met) {
+    rep.refine_note = "No refinement: the ascent's point meets the targets.";
+    return;
+  }
+  std::vector<double> lo, hi;
+  for (std::size_t a = 0; a < plan.factors.size(); ++a) {
+    const SweepFactor& f = st.factors[plan.factors[a]];
+    lo.push_back(std::min(f.low, chosen[a]));
+    hi.push_back(std::max(f.high, chosen[a]));
+  }
+  const int reps = st.refine.replicates;
+  int counter = 0;
+  std::vector<std::vector<double>> responses;
+  auto evaluate = [&](const std::vector<std::vector<double>>& xs) {
+    std::vector<SweepRun> runs;
+    const std::size_t first = cal.records.size();
+    for (const auto& x : xs) {
+      ++counter;
+      for (int r = 0; r < reps; ++r) {
+        const long seed = cal.c.seeds.at(static_cast<std::size_t>(r));
+        const std::string key = st.name + "-refine" + zero_padded(counter, 2) + "-s" + std::to_string(seed);
+        runs.push_back(make_run(key, plan.point(st, x), seed));
+        cal.records.push_back(record_of(st.name, "refine", counter, r, runs.back(), cal.c.column_paths));
+      }
+    }
+    const auto res = cal.sweep.run(runs, st.name + " refine");
+    std::vector<RefineValue> out;
+    for (std::size_t p = 0; p < xs.size(); ++p) {
+      std::vector<JobResult> mine;
+      for (int r = 0; r < reps; ++r) {
+        JobResult& jr = cal.records[first + p * reps + r].result;
+        jr = res[p * reps + r];
+        if (!st.objective.empty()) add_objective(st.objective, jr);
+        mine.push_back(jr);
+      }
+      responses.push_back(mean_responses(o, mine));
+      out.push_back(point_value(o, mine));
+    }
+    cal.write_results();
+    return out;
+  };
+  RefineOptions ro;
+  ro.max_evaluations = std::max(1, st.refine.max_runs / reps);
+  ro.initial_step = st.refine.step;
+  rep.refine = refine_nelder_mead(chosen, lo, hi, evaluate, ro, &start);
+  rep.refined = true;
+  rep.refine_responses = responses;
+  const RefineResult& rr = rep.refine;
+  std::string how = "Stopped: " + rr.stop + " after " + std::to_string(rr.evaluations()) + " points (" +
+                    std::to_string(rr.evaluations() * reps) + " runs, cap " + std::to_string(st.refine.max_runs) +
+                    "); the ascent's point had J = " + fmt(start.value, 4) + ". ";
+  if (rr.best < 0) {
+    rep.refine_note = how + "No point was evaluated; the ascent's point stays.";
+    return;
+  }
+  const RefinePoint& best = rr.points[static_cast<std::size_t>(rr.best)];
+  if (!(best.result.met || best.result.value < start.value)) {
+    rep.refine_note = how + "No point improved on it; the ascent's point stays.";
+    return;
+  }
+  rep.refine_note = how + "Point " + std::to_string(best.index) + " (J = " + fmt(best.result.value, 4) + ", " +
+                    (best.result.met ? "targets met" : "targets not met") + ") is taken.";
+  chosen = best.values;
+  rep.refine_taken = true;
+  std::vector<JobResult> runs;
+  for (const RunRecord* r : chosen_records(cal, st, rep)) runs.push_back(r->result);
+  rep.final_runs.clear();
+  for (const auto& r : runs)
+    rep.final_runs.push_back(response_of(r, st.objective.empty() ? cal.c.response.value : objective_value_name()));
+  rep.final_mean = finite_mean(rep.final_runs);
+  rep.signed_deviation =
+      st.objective.empty() ? (rep.final_mean - st.target) / st.target : rep.final_mean - 1;
+  rep.deviation = std::abs(rep.signed_deviation);
+  rep.final_responses = mean_responses(o, runs);
+  rep.final_met = o.met(rep.final_responses);
+}
+
+// The mean curve of the chosen point's runs (DIR/runs/KEY/curve.csv) as curve-STAGE.csv, and
+// its RMSE against the measured mean curve.
+void write_curve(const Calibrating& cal, const StageSpec& st, StageReport& rep) {
+  rep.curve_rmse = nan_v;
+  std::vector<fs::path> files;
+  for (const RunRecord* r : chosen_records(cal, st, rep)) {
+    const fs::path f = cal.out_dir / "runs" / r->key / "curve.csv";
+    if (r->result.status == "ok" && fs::exists(f)) files.push_back(f);
+  }
+  if (files.empty()) return;
+  const MeasuredCurves& m = cal.c.measured;
+  const double grid = cal.c.has_measured && m.deflection_mm.size() > 1 ? m.deflection_mm[1] - m.deflection_mm[0] : 0.05;
+  MeasuredCurves sim;
+  try {
+    sim = mean_curves(files, grid);
+  } catch (const DeckError&) {
+    return;  // curves without a common range: no mean curve
+  }
+  rep.curve_file = "curve-" + st.name + ".csv";
+  write_text_atomic(cal.out_dir / rep.curve_file, measured_csv(sim));
+  if (!cal.c.has_measured) return;
+  rep.curve_rmse = curve_rmse(sim, m);
+}
+
 // 4. The stage's result: its deck (final-<stage>.toml, and final.toml for the last stage),
 // how each parameter was chosen, the stage's run counts.
 void finish_stage(Calibrating& cal, const StageSpec& st, bool last, const AscentPlan& plan,
@@ -315,7 +526,7 @@ void finish_stage(Calibrating& cal, const StageSpec& st, bool last, const Ascent
   for (std::size_t a = 0; a < plan.factors.size(); ++a) {
     const SweepFactor& f = st.factors[plan.factors[a]];
     sr.chosen[f.path] = chosen[a];
-    how.push_back({f.symbol, f.path, chosen[a], "steepest ascent"});
+    how.push_back({f.symbol, f.path, chosen[a], rep.refine_taken ? "refinement (Nelder-Mead)" : "steepest ascent"});
   }
   std::sort(how.begin(), how.end(), [&](const FinalParameter& a, const FinalParameter& b) {
     auto pos = [&](const std::string& path) {
@@ -363,14 +574,27 @@ void print_stage(const StageRun& s, const Protocol& p) {
   std::printf("stage %s: %d runs (%d failed, %d %s); significant: %s; ascent: %s", r.name.c_str(), r.runs, r.failed,
               r.broken, p.broken_text().c_str(), sig.empty() ? "none" : sig.c_str(), r.outcome.c_str());
   if (r.chosen_row > 0) std::printf(", chosen no. %d", r.chosen_row);
-  std::printf("; mean %s %.2f %s (%+.2f %% from %.2f %s)\n", r.response.c_str(), r.final_mean, r.unit.c_str(),
+  if (r.objective) {
+    std::printf("; J = %.3g, targets %s", r.final_mean, r.final_met ? "met" : "not met");
+    for (std::size_t i = 0; i < r.terms.size() && i < r.final_responses.size(); ++i)
+      std::printf("%s %s %.4g %s (target %.4g)", i ? "," : ":", r.terms[i].response.name.c_str(), r.final_responses[i],
+                  r.terms[i].response.unit.c_str(), r.terms[i].target);
+    std::printf("\n");
+    return;
+  }
+  std::printf("; mean %s %.2f %s (%+.2f %% from %.2f %s)", r.response.c_str(), r.final_mean, r.unit.c_str(),
               100 * r.signed_deviation, r.target, r.unit.c_str());
+  if (r.refined) std::printf("; refinement: %s, targets %s", r.refine.stop.c_str(), r.final_met ? "met" : "not met");
+  std::printf("\n");
 }
 
 // Runs one stage: screening, effect analysis, ascent, result.
 StageRun run_stage(Calibrating& cal, std::size_t k, const Deck* previous, const Assignments& carried) {
   const StageSpec& st = cal.c.stages[k];
+  const double t0 = wall_time();
+  const int executed0 = cal.sweep.executed();
   StageRun sr;
+  sr.report.objective = !st.objective.empty();
   const Deck start = stage_start(cal.c, k, previous, carried);
   std::vector<std::string> names;
   const Design d = build_design(st.design, st.factors, names);
@@ -379,10 +603,99 @@ StageRun run_stage(Calibrating& cal, std::size_t k, const Deck* previous, const 
   screen(cal, st, start, d, sr.report);
   analyse(st, names, sr);
   const AscentPlan plan = plan_ascent(st, start, sr.report);
-  const std::vector<double> chosen = ascend(cal, st, plan, sr);
+  std::vector<double> chosen = ascend(cal, st, plan, sr);
+  refine(cal, st, plan, sr, chosen);
   cal.write_results();
   finish_stage(cal, st, k + 1 == cal.c.stages.size(), plan, chosen, sr);
+  write_curve(cal, st, sr.report);
+  sr.report.wall_s = wall_time() - t0;
+  sr.report.executed = cal.sweep.executed() - executed0;
   return sr;
+}
+
+// The twin experiment (docs/calibration.md): the first stage's start deck at the true values,
+// one run per twin seed; their curves become the measured curves (measured.csv and every
+// run's rmse), their mean responses the targets the deck leaves out.
+std::vector<RunRecord> run_twin(Calibration& c, Sweep& sweep, const fs::path& out_dir) {
+  const TwinSpec& tw = c.twin;
+  StageSpec& st = c.stages.front();
+  Deck d = stage_start(c, 0, nullptr, {});
+  for (const auto& [path, v] : tw.truth) d.set_value(path, v);
+  apply_equalities(d, st.equalities);
+  std::vector<SweepRun> runs;
+  std::vector<RunRecord> records;
+  for (std::size_t r = 0; r < tw.seeds.size(); ++r) {
+    runs.push_back(make_run("twin-s" + std::to_string(tw.seeds[r]), d, tw.seeds[r]));
+    records.push_back(record_of("twin", "twin", 0, static_cast<int>(r), runs.back(), c.column_paths));
+  }
+  const auto res = sweep.run(runs, "twin");
+  std::vector<fs::path> files;
+  std::vector<JobResult> ok;
+  for (std::size_t r = 0; r < res.size(); ++r) {
+    records[r].result = res[r];
+    if (res[r].status != "ok")
+      throw NumericalError("twin run " + runs[r].key + " at the true values gave no result (" + res[r].status + ": " +
+                           res[r].message + "); check [twin] truth");
+    files.push_back(out_dir / "runs" / runs[r].key / "curve.csv");
+    ok.push_back(res[r]);
+  }
+  c.measured = mean_curves(files, tw.grid_mm);
+  c.has_measured = true;
+  const auto a = c.protocol->reference_curve(c.measured.deflection_mm, c.measured.mean_N);
+  c.top_set.insert(c.top_set.end(), a.begin(), a.end());
+  if (std::isnan(st.target) && st.objective.empty()) {
+    Objective one;
+    one.terms.push_back({c.response, 0, 1, 1, ""});
+    st.target = mean_responses(one, ok).front();
+  }
+  const std::vector<double> means = mean_responses(st.objective, ok);
+  for (std::size_t i = 0; i < st.objective.terms.size(); ++i)
+    if (std::isnan(st.objective.terms[i].target)) st.objective.terms[i].target = means[i];
+  return records;
+}
+
+// The twin section of the report: the twin runs against the chosen point, and the true
+// values against the recovered ones.
+TwinReport twin_report(const Calibrating& cal, const std::vector<StageRun>& done) {
+  const Calibration& c = cal.c;
+  TwinReport tr;
+  tr.seeds = c.twin.seeds;
+  tr.response = c.response.name;
+  tr.unit = c.response.unit;
+  std::vector<fs::path> twin_files;
+  for (const auto& r : cal.records)
+    if (r.stage == "twin") {
+      tr.twin_values.push_back(response_of(r.result, c.response.value));
+      twin_files.push_back(cal.out_dir / "runs" / r.key / "curve.csv");
+    }
+  const StageRun& s = done.front();
+  const StageSpec& st = c.stages.front();
+  for (const RunRecord* r : chosen_records(cal, st, s.report)) tr.final_values.push_back(response_of(r->result, c.response.value));
+  double s2 = 0;
+  for (double sd : c.measured.sd_N) s2 += std::isfinite(sd) ? sd * sd : 0;
+  tr.scatter_rms = c.measured.sd_N.empty() ? nan_v : std::sqrt(s2 / static_cast<double>(c.measured.sd_N.size()));
+  tr.curve_rmse = s.report.curve_rmse;
+  for (const auto& [path, v] : c.twin.truth) {
+    TwinReport::Parameter p;
+    p.path = p.symbol = path;
+    p.truth = v.is_floating() ? v.as_floating() : static_cast<double>(v.as_integer());
+    p.recovered = deck_number(s.final_deck, path);
+    p.how = "not a factor of the calibration";
+    if (const SweepFactor* f = factor_by_path(st, path)) {
+      p.symbol = f->symbol;
+      p.low = f->low;
+      p.high = f->high;
+    }
+    for (const auto& fp : s.report.final_parameters)
+      if (fp.path == path) {
+        p.identified = fp.how == "steepest ascent" || fp.how.rfind("refinement", 0) == 0;
+        p.how = p.identified ? fp.how
+                : fp.how == "midpoint" ? "not significant in the screening: left at its midpoint"
+                                       : fp.how;
+      }
+    tr.parameters.push_back(p);
+  }
+  return tr;
 }
 
 // The plots of a calibration: the files drawn, or why there are none.
@@ -402,7 +715,7 @@ std::vector<std::string> draw_plots(const PlotSpec& plots, const fs::path& out_d
     return files;
   }
   for (const auto& r : reports)
-    for (const auto& f : {"pareto-" + r.name + ".png", "ascent-" + r.name + ".png"})
+    for (const auto& f : {"pareto-" + r.name + ".png", "ascent-" + r.name + ".png", "curves-" + r.name + ".png"})
       if (fs::exists(out_dir / f)) files.push_back(f);
   return files;
 }
@@ -429,9 +742,13 @@ Written write_report(const Calibrating& cal, const std::vector<StageRun>& done, 
                     " failed (" + std::to_string(w.all.numerical) + " numerical), " + std::to_string(w.all.broken) +
                     " " + cal.c.protocol->broken_text();
   summary["workers"] = std::to_string(cal.sweep.workers());
-  summary["wall"] = fmt(wall_time() - t0, 4) + " s";
-  write_text_atomic(cal.out_dir / "report.md", report_markdown(reports, fs::path(cal.c.deck_file).filename().string(),
-                                                               summary, w.plot_files, w.plot_note));
+  const double wall = wall_time() - t0;
+  summary["wall"] = fmt(wall, 4) + " s";
+  summary["rate"] = fmt(wall > 0 ? 60.0 * cal.sweep.executed() / wall : nan_v, 3) + " (runs that ran, per minute of wall time)";
+  const TwinReport twin = cal.c.twin.enabled ? twin_report(cal, done) : TwinReport{};
+  write_text_atomic(cal.out_dir / "report.md",
+                    report_markdown(reports, fs::path(cal.c.deck_file).filename().string(), summary, w.plot_files,
+                                    w.plot_note, cal.c.twin.enabled ? &twin : nullptr));
   return w;
 }
 
@@ -448,7 +765,10 @@ Json summary_json(const Calibrating& cal, const std::vector<StageRun>& done, con
         .num("mean_F_B_N", r.final_mean).num("final_runs", static_cast<int>(r.final_runs.size()))
         .num("deviation", r.deviation).num("deviation_percent", 100 * r.deviation)
         .num("signed_deviation", r.signed_deviation).obj("final", final_values).num("runs", r.runs)
-        .num("failed_runs", r.failed).num("broken_runs", r.broken).str("final_deck", (out_dir / r.final_deck_file).string());
+        .num("failed_runs", r.failed).num("broken_runs", r.broken).str("final_deck", (out_dir / r.final_deck_file).string())
+        .boolean("met", r.final_met).nums("final_responses", r.final_responses).num("wall_s", r.wall_s)
+        .num("curve_rmse_N", r.curve_rmse);
+    if (r.refined) j.str("refine_stop", r.refine.stop).num("refine_points", r.refine.evaluations()).boolean("refine_taken", r.refine_taken);
     return j;
   };
   const StageRun& last = done.back();
@@ -469,6 +789,19 @@ Json summary_json(const Calibrating& cal, const std::vector<StageRun>& done, con
       .str("report", (out_dir / "report.md").string()).str("final_deck", (out_dir / "final.toml").string())
       .num("wall_s", wall);
   if (cal.sweep.ranks() > 0) j.num("ranks", cal.sweep.ranks());
+  if (cal.c.twin.enabled) {
+    const TwinReport tr = twin_report(cal, done);
+    Json truth, recovered;
+    std::vector<std::string> identified;
+    for (const auto& p : tr.parameters) {
+      truth.num(p.path, p.truth);
+      recovered.num(p.path, p.recovered);
+      if (p.identified) identified.push_back(p.path);
+    }
+    j.obj("twin_truth", truth).obj("twin_recovered", recovered).strs("twin_identified", identified)
+        .nums("twin_values", tr.twin_values).nums("twin_final_values", tr.final_values)
+        .num("twin_scatter_rms_N", tr.scatter_rms).num("twin_curve_rmse_N", tr.curve_rmse);
+  }
   return j;
 }
 
@@ -476,7 +809,7 @@ Json summary_json(const Calibrating& cal, const std::vector<StageRun>& done, con
 
 Json run_calibrate(Deck& deck, const fs::path& out_dir, const SweepOptions& options, bool quiet, int& exit_code) {
   const double t0 = wall_time();
-  const Calibration c = read_calibration(deck, options.seed);
+  Calibration c = read_calibration(deck, options.seed);
   const CalibrationPlan plan = check_calibration(c, c.dry_run && !quiet);
   if (c.dry_run) {
     exit_code = 0;
@@ -486,11 +819,13 @@ Json run_calibrate(Deck& deck, const fs::path& out_dir, const SweepOptions& opti
     return j;
   }
   fs::create_directories(out_dir);
-  if (c.has_measured) write_text_atomic(out_dir / "measured.csv", measured_csv(c.measured));
   SweepOptions so = options;
   so.progress = !quiet && stderr_is_terminal();
   Sweep sweep(*c.protocol, out_dir, so);
-  Calibrating cal{c, out_dir, sweep, {}};
+  std::vector<RunRecord> twin_records;
+  if (c.twin.enabled) twin_records = run_twin(c, sweep, out_dir);
+  if (c.has_measured) write_text_atomic(out_dir / "measured.csv", measured_csv(c.measured));
+  Calibrating cal{c, out_dir, sweep, twin_records};
   std::vector<StageRun> done;
   done.reserve(c.stages.size());  // a later stage starts from the previous result
   Assignments carried;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <set>
 
 namespace culm::calib {
@@ -26,7 +27,7 @@ double override_value(const StageSpec& st, const Override& o) {
 namespace {
 
 const std::vector<std::string> kStageKeys = {"name", "target", "design", "factors", "equalities",
-                                             "analysis", "ascent", "overrides"};
+                                             "analysis", "ascent", "overrides", "objective", "refine"};
 
 bool valid_name(const std::string& s) {
   if (s.empty()) return false;
@@ -41,12 +42,36 @@ fs::path relative_to(const fs::path& dir, const std::string& f) {
 
 // Reads the stage keys of a table (the top level of a one-stage deck, or one [[stages]]).
 StageSpec read_stage(Section& s, const Toml& raw, const fs::path& dir, const std::string& default_name,
-                     bool read_base_and_set) {
+                     bool read_base_and_set, const Protocol& p, bool twin) {
   StageSpec st;
   st.ref = s.where("target");
   st.name = s.text("name", default_name);
   if (!valid_name(st.name)) s.fail("name", "expected letters, digits, '-' and '_' only (it names files), got \"" + st.name + "\"");
-  st.target = s.number("target", Range::positive());
+  st.objective = read_objective(s, p, twin);
+  if (!st.objective.empty()) {
+    if (s.has("target"))
+      s.fail("target", "not with [[objective]]: the objective's tables give the targets (remove one of them)");
+    s.accept("target", "number", "none with [[objective]]");
+    st.target = std::numeric_limits<double>::quiet_NaN();
+  } else if (twin && !s.has("target")) {
+    s.accept("target", "number", "the twin runs' mean");
+    st.target = std::numeric_limits<double>::quiet_NaN();
+  } else {
+    st.target = s.number("target", Range::positive());
+  }
+  {
+    Section r = s.sub("refine");
+    st.refine.enabled = r.flag("enabled", false);
+    st.refine.max_runs = static_cast<int>(r.integer("max_runs", 24, 1, 100000));
+    st.refine.replicates = static_cast<int>(r.integer("replicates", 2, 1, 100));
+    st.refine.step = r.number("step", 0.1, Range::open_closed(0, 1));
+    st.refine.tolerance = r.number("tolerance", 0.0, Range::nonnegative());
+    if (st.refine.max_runs < st.refine.replicates)
+      r.fail("max_runs", "expected at least replicates = " + std::to_string(st.refine.replicates) + " runs");
+    if (!st.objective.empty() && r.has("tolerance"))
+      r.fail("tolerance", "not with [[objective]]: each objective table has its tolerance");
+    r.done();
+  }
   if (read_base_and_set) {
     if (s.has("base")) {
       st.base_name = s.text("base");
@@ -125,6 +150,13 @@ void check_overrides(const Protocol& p, const StageSpec& st, const Deck& start) 
   }
 }
 
+// A number as printf's %g writes it.
+std::string short_number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
 }  // namespace
 
 Deck stage_start(const Calibration& c, std::size_t index, const Deck* previous, const Assignments& carried) {
@@ -162,7 +194,7 @@ Calibration read_calibration(Deck& deck, long seed) {
   Calibration c;
   c.deck_file = deck.file;
   std::vector<std::string> own = {"protocol", "base", "set", "seeds", "response", "measured", "plots", "stages",
-                                  "dry_run"};
+                                  "dry_run", "twin"};
   own.insert(own.end(), kStageKeys.begin(), kStageKeys.end());
   forward_overrides(deck, own);
   const fs::path dir = fs::path(deck.file).parent_path();
@@ -175,6 +207,31 @@ Calibration read_calibration(Deck& deck, long seed) {
   c.top_set = read_assignments(root, deck.root, "set");
   c.response = read_response(root, *c.protocol);
   c.has_measured = read_measured(root, deck.root, dir, *c.protocol, c.measured);
+  {
+    TwinSpec& tw = c.twin;
+    tw.enabled = root.has("twin");
+    Section s = root.sub("twin");
+    tw.ref = key_ref(root, "twin");
+    if (tw.enabled) {
+      tw.truth = read_assignments(s, *raw_at(deck.root, "twin"), "truth");
+      if (tw.truth.empty()) s.fail("truth", "missing; expected a table of deck paths and their true values");
+      for (const auto& [path, v] : tw.truth)
+        if (!v.is_floating() && !v.is_integer())
+          throw DeckError(key_ref(s, "truth") + " (" + path + "): expected a number, got " + show(v));
+      if (c.has_measured) s.fail("truth", "not with [measured]: the twin runs make the measured curves");
+      std::vector<double> seeds = s.numbers("seeds", 1, 1000);
+      for (double x : seeds) {
+        if (x < 0 || x != std::floor(x)) s.fail("seeds", "expected non-negative integers");
+        tw.seeds.push_back(static_cast<long>(x));
+      }
+      tw.grid_mm = s.number("grid_mm", 0.05, Range::positive());
+    } else {
+      s.accept("truth", "table of deck keys");
+      s.accept("seeds", "array", "required");
+      s.accept("grid_mm", "number", "0.05");
+    }
+    s.done();
+  }
   if (c.has_measured) {
     const auto a = c.protocol->reference_curve(c.measured.deflection_mm, c.measured.mean_N);
     c.top_set.insert(c.top_set.end(), a.begin(), a.end());
@@ -195,20 +252,24 @@ Calibration read_calibration(Deck& deck, long seed) {
     if (secs.empty()) root.fail("stages", "expected at least one [[stages]] table");
     const Toml& arr = *raw_at(deck.root, "stages");
     for (std::size_t k = 0; k < secs.size(); ++k) {
-      stages.push_back(read_stage(secs[k], arr.as_array()[k], dir, "stage" + std::to_string(k + 1), true));
+      stages.push_back(
+          read_stage(secs[k], arr.as_array()[k], dir, "stage" + std::to_string(k + 1), true, *c.protocol, false));
       secs[k].done();
     }
     if (c.top_base.empty() && stages.front().base.empty())
       secs.front().fail("base", "missing: the first stage needs a base " + c.protocol->name() +
                                     " deck (here or at the top level)");
   } else {
-    stages.push_back(read_stage(root, deck.root, dir, "calibration", false));
+    stages.push_back(read_stage(root, deck.root, dir, "calibration", false, *c.protocol, c.twin.enabled));
   }
+  if (c.twin.enabled && root.has("stages"))
+    throw DeckError(c.twin.ref + ": a twin experiment calibrates one stage; it cannot be used with [[stages]]");
   // seeds: enough for every replicate any stage asks for
   std::size_t needed = 1;
   for (const auto& st : stages)
     needed = std::max({needed, static_cast<std::size_t>(st.design.replicates),
-                       static_cast<std::size_t>(st.ascent.fine_replicates + 1)});
+                       static_cast<std::size_t>(st.ascent.fine_replicates + 1),
+                       static_cast<std::size_t>(st.refine.enabled ? st.refine.replicates : 1)});
   c.seeds = read_seeds(root, deck.root, needed, seed);
   c.dry_run = root.flag("dry_run", false);
   root.done();
@@ -247,6 +308,20 @@ CalibrationPlan check_calibration(const Calibration& c, bool print) {
     Deck start = stage_start(c, k, k ? &prev : nullptr, carried);
     check_factors(p, start, st.factors, st.equalities, "of stage " + st.name);
     check_overrides(p, st, start);
+    if (k == 0 && c.twin.enabled) {
+      Deck d = start;
+      for (const auto& [path, v] : c.twin.truth) {
+        if (std::isnan(deck_number(resolved(p, start), path)))
+          throw DeckError(c.twin.ref + " truth (" + path + "): '" + path + "' is not a number of the base deck");
+        d.set_value(path, v);
+      }
+      try {
+        apply_equalities(d, st.equalities);
+        p.resolve(d);
+      } catch (const DeckError& e) {
+        throw DeckError(c.twin.ref + " truth: the true values are not accepted by the deck: " + e.what());
+      }
+    }
     std::vector<std::string> names;
     const Design d = build_design(st.design, st.factors, names);
     if (d.kind == "full-factorial-levels" || d.columns() <= static_cast<int>(st.factors.size()))
@@ -255,15 +330,22 @@ CalibrationPlan check_calibration(const Calibration& c, bool print) {
                       " factors; use a larger design");
     plan.stage_names.push_back(st.name);
     const int screening = d.runs() * st.design.replicates;
-    const int most = screening + 5 + st.ascent.extra_coarse + st.ascent.fine_cap * st.ascent.fine_replicates + 1;
+    const int most = screening + 5 + st.ascent.extra_coarse + st.ascent.fine_cap * st.ascent.fine_replicates + 1 +
+                     (st.refine.enabled ? st.refine.max_runs : 0) +
+                     (k == 0 && c.twin.enabled ? static_cast<int>(c.twin.seeds.size()) : 0);
     plan.screening_runs += screening;
     plan.max_runs += most;
-    if (print)
-      std::printf("stage %s: %s sample, %s design N = %d (%zu factors, %d dummies) x %d replicate%s, target %g %s; "
+    if (print) {
+      const std::string aim = !st.objective.empty()
+                                  ? "an objective of " + std::to_string(st.objective.terms.size()) + " targets"
+                              : std::isnan(st.target) ? "the target from the twin runs"
+                                                      : "target " + short_number(st.target) + " " + c.response.unit;
+      std::printf("stage %s: %s sample, %s design N = %d (%zu factors, %d dummies) x %d replicate%s, %s; "
                   "at most %d runs\n",
                   st.name.c_str(), p.describe(resolved(p, start)).c_str(), d.kind.c_str(), d.runs(), st.factors.size(),
                   d.columns() - static_cast<int>(st.factors.size()), st.design.replicates,
-                  st.design.replicates == 1 ? "" : "s", st.target, c.response.unit.c_str(), most);
+                  st.design.replicates == 1 ? "" : "s", aim.c_str(), most);
+    }
     for (const auto& f : st.factors) set_number(start, f.path, 0.5 * (f.low + f.high));
     apply_equalities(start, st.equalities);
     for (const auto& f : st.factors) carried.emplace_back(f.path, Toml(deck_number(start, f.path)));

@@ -11,6 +11,7 @@
 
 #include "calib/ascent.hpp"
 #include "calib/measured.hpp"
+#include "calib/objective.hpp"
 #include "calib/sweep_deck.hpp"
 #include "core/deck.hpp"
 
@@ -26,10 +27,21 @@ struct Override {
   std::string ref;
 };
 
+/// [refine] of a stage: the bounded Nelder-Mead after the ascent (calib/refine.hpp).
+struct RefineSpec {
+  bool enabled = false;
+  int max_runs = 24;          ///< most runs of the refinement (points x replicates)
+  int replicates = 2;         ///< runs per point, with seeds[0], seeds[1], ...
+  double step = 0.1;          ///< first simplex edge, a fraction of each factor's range
+  double tolerance = 0;       ///< without [[objective]]: |mean - target| that counts as met (0: 1 % of the target)
+};
+
 /// One stage of a calibration.
 struct StageSpec {
   std::string name;
-  double target = 0;
+  double target = 0;  ///< NaN with [[objective]] (or until the twin runs give it)
+  Objective objective;  ///< [[objective]]: empty for the single target of the paper
+  RefineSpec refine;
   std::filesystem::path base;  ///< empty: continue from the previous stage
   std::string base_name;
   Assignments set;
@@ -52,6 +64,16 @@ struct PlotSpec {
   std::filesystem::path script;
 };
 
+/// [twin] of a calibration: the twin experiment (docs/calibration.md): the base deck at
+/// known parameters, run with several seeds, gives the measured curves and the targets.
+struct TwinSpec {
+  bool enabled = false;
+  Assignments truth;         ///< deck path -> the true value
+  std::vector<long> seeds;   ///< one twin run per seed
+  double grid_mm = 0.05;     ///< of the mean curve
+  std::string ref;
+};
+
 /// A whole calibration deck.
 struct Calibration {
   const Protocol* protocol = nullptr;
@@ -65,6 +87,7 @@ struct Calibration {
   PlotSpec plots;
   std::vector<StageSpec> stages;
   std::vector<long> seeds;
+  TwinSpec twin;
   bool dry_run = false;
   /// results.csv columns: every factor path of every stage, one symbol per path.
   std::vector<std::string> column_paths, column_symbols;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "calib/sweep.hpp"
@@ -90,6 +91,24 @@ MeasuredCurves mean_curves(const std::vector<fs::path>& files, double grid_mm) {
     m.sd_N.push_back(curves.size() > 1 ? std::sqrt(ss / static_cast<double>(curves.size() - 1)) : NAN);
   }
   return m;
+}
+
+double curve_rmse(const MeasuredCurves& sim, const MeasuredCurves& m) {
+  const auto& x = sim.deflection_mm;
+  double s = 0;
+  int n = 0;
+  for (std::size_t i = 0; i < m.deflection_mm.size(); ++i) {
+    const double d = m.deflection_mm[i];
+    if (x.empty() || d < x.front() || d > x.back()) continue;
+    const std::size_t k = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), d) - x.begin());
+    const std::size_t b = std::min(std::max<std::size_t>(k, 1), x.size() - 1);
+    const double f = x.size() == 1 ? sim.mean_N[0]
+                                   : sim.mean_N[b - 1] + (sim.mean_N[b] - sim.mean_N[b - 1]) * (d - x[b - 1]) /
+                                                             (x[b] - x[b - 1]);
+    s += (f - m.mean_N[i]) * (f - m.mean_N[i]);
+    ++n;
+  }
+  return n ? std::sqrt(s / n) : std::numeric_limits<double>::quiet_NaN();
 }
 
 std::string measured_csv(const MeasuredCurves& m) {

@@ -30,6 +30,10 @@ std::pair<std::vector<double>, std::vector<double>> read_curve_csv(const std::fi
 /// one in steps of grid_mm. \throws DeckError when they have no common range.
 MeasuredCurves mean_curves(const std::vector<std::filesystem::path>& files, double grid_mm);
 
+/// The RMSE of a mean curve `sim` against the measured mean `m` at the grid points of m that
+/// sim covers (sim interpolated linearly); NaN when it covers none.
+double curve_rmse(const MeasuredCurves& sim, const MeasuredCurves& m);
+
 /// measured.csv: deflection_mm, force_N (the mean), sd_N, curves.
 std::string measured_csv(const MeasuredCurves& m);
 

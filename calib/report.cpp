@@ -217,9 +217,60 @@ std::string ascent_csv(const std::vector<StageReport>& stages) {
   return os.str();
 }
 
+namespace {
+
+double mean_of(const std::vector<double>& v, double& sd, int& n) {
+  double s = 0, s2 = 0;
+  n = 0;
+  for (double x : v)
+    if (std::isfinite(x)) {
+      s += x;
+      ++n;
+    }
+  const double m = n ? s / n : NAN;
+  for (double x : v)
+    if (std::isfinite(x)) s2 += (x - m) * (x - m);
+  sd = n > 1 ? std::sqrt(s2 / (n - 1)) : NAN;
+  return m;
+}
+
+// The twin experiment: the response and the curve against the twin runs' scatter, the
+// recovered parameters against the true ones.
+std::string twin_markdown(const TwinReport& tw) {
+  std::ostringstream os;
+  os << "## Twin experiment\n\n";
+  os << "The measured curves are " << tw.seeds.size() << " runs of the base deck at the true parameters (seeds";
+  for (long s : tw.seeds) os << " " << s;
+  os << "); the calibration started from the factors' levels.\n\n";
+  double sd_t = NAN, sd_f = NAN;
+  int n_t = 0, n_f = 0;
+  const double m_t = mean_of(tw.twin_values, sd_t, n_t), m_f = mean_of(tw.final_values, sd_f, n_f);
+  const double se = std::sqrt((n_t > 1 ? sd_t * sd_t / n_t : 0) + (n_f > 1 ? sd_f * sd_f / n_f : 0));
+  os << "| | twin runs (true parameters) | chosen point | within the seed scatter |\n|---|---|---|---|\n";
+  os << "| " << md(tw.response) << " (" << tw.unit << ") | " << g(m_t) << " (sd " << g(sd_t, 3) << ", " << n_t
+     << " runs) | " << g(m_f) << " (sd " << g(sd_f, 3) << ", " << n_f << " runs) | "
+     << (std::abs(m_f - m_t) <= 2 * se ? "yes" : "no") << ": |difference| " << g(std::abs(m_f - m_t), 3)
+     << " against 2 standard errors " << g(2 * se, 3) << " |\n";
+  os << "| mean curve | RMS of the curves' sd " << g(tw.scatter_rms, 3) << " N | RMSE " << g(tw.curve_rmse, 3)
+     << " N against the twin mean | " << (tw.curve_rmse <= tw.scatter_rms ? "yes" : "no") << " |\n\n";
+  os << "| parameter | deck path | true | recovered | error (% of the range) | identified |\n|---|---|---|---|---|---|\n";
+  for (const auto& p : tw.parameters) {
+    os << "| " << md(p.symbol) << " | `" << p.path << "` | " << g(p.truth) << " | " << g(p.recovered) << " | ";
+    if (p.high > p.low) os << g(100 * (p.recovered - p.truth) / (p.high - p.low), 3);
+    else os << "-";
+    os << " | " << (p.identified ? "yes (" + md(p.how) + ")" : "no: " + md(p.how)) << " |\n";
+  }
+  os << "\nA factor the screening does not find significant stays at its midpoint (or its override): "
+        "these data cannot identify it, and its error says nothing of the method.\n\n";
+  return os.str();
+}
+
+}  // namespace
+
 std::string report_markdown(const std::vector<StageReport>& stages, const std::string& deck_name,
                             const std::map<std::string, std::string>& summary,
-                            const std::vector<std::string>& plot_files, const std::string& plot_note) {
+                            const std::vector<std::string>& plot_files, const std::string& plot_note,
+                            const TwinReport* twin) {
   std::ostringstream os;
   auto get = [&](const char* k) {
     const auto it = summary.find(k);
@@ -231,7 +282,8 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
   os << "| culm | " << get("culm") << " |\n";
   os << "| runs | " << get("runs") << " |\n";
   os << "| concurrent runs | " << get("workers") << " |\n";
-  os << "| wall time | " << get("wall") << " |\n\n";
+  os << "| wall time | " << get("wall") << " |\n";
+  os << "| runs per minute | " << get("rate") << " |\n\n";
   if (stages.size() > 1) {
     os << "Stages, each starting from the result of the one before: ";
     for (std::size_t k = 0; k < stages.size(); ++k) os << (k ? ", " : "") << "`" << stages[k].name << "`";
@@ -239,7 +291,28 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
   }
   for (const auto& st : stages) {
     const std::string& u = st.unit;
-    os << "## Stage `" << st.name << "`: target " << st.response << " = " << f2(st.target) << " " << u << "\n\n";
+    if (st.objective) {
+      os << "## Stage `" << st.name << "`: objective J of " << st.terms.size() << " targets\n\n";
+    } else {
+      os << "## Stage `" << st.name << "`: target " << st.response << " = " << f2(st.target) << " " << u << "\n\n";
+    }
+    if (!st.terms.empty()) {
+      os << (st.objective ? "J = sum w_i ((y_i - t_i) / tol_i)^2 / sum w_i, the weighted mean of the squared "
+                            "deviations in tolerances (docs/model.md 8.2); a point meets the targets when the mean "
+                            "of each response is within its tolerance.\n\n"
+                          : "The refinement's target (docs/model.md 8.3): the mean within the tolerance.\n\n");
+      os << "| response | target | tolerance | weight | chosen point | within |\n|---|---|---|---|---|---|\n";
+      for (std::size_t i = 0; i < st.terms.size(); ++i) {
+        const ObjectiveTerm& tm = st.terms[i];
+        const double y = i < st.final_responses.size() ? st.final_responses[i] : NAN;
+        os << "| " << md(tm.response.name) << " (" << tm.response.unit << ") | " << g(tm.target) << " | "
+           << g(tm.tolerance) << " | " << g(tm.weight) << " | " << g(y) << " | "
+           << (std::abs(y - tm.target) <= tm.tolerance ? "yes" : "no") << " |\n";
+      }
+      os << "\nTargets " << (st.final_met ? "met" : "not met") << " at the chosen point.\n\n";
+    }
+    os << "Wall time " << g(st.wall_s, 4) << " s, " << st.executed << " runs ran ("
+       << (st.wall_s > 0 ? g(60.0 * st.executed / st.wall_s, 3) : std::string("-")) << " per minute).\n\n";
     os << "Base: " << st.base << "; sample: " << st.sample << "; design: " << st.design_kind << "; " << st.runs
        << " runs, " << st.failed << " failed, " << st.broken << " broken into more than one piece.\n\n";
 
@@ -322,15 +395,46 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
     for (const auto& n : st.ascent_notes) os << "- " << n << "\n";
     if (!st.ascent_notes.empty()) os << "\n";
 
+    if (st.refined || !st.refine_note.empty()) {
+      os << "### Refinement (bounded Nelder-Mead, docs/model.md 8.3)\n\n";
+      if (st.refined) {
+        os << "| no. | move |";
+        for (const auto& s : st.ascent_symbols) os << " " << md(s) << " |";
+        for (const auto& tm : st.terms) os << " " << md(tm.response.name) << " |";
+        os << " J | met |\n|---|---|";
+        for (std::size_t c = 0; c < st.ascent_symbols.size() + st.terms.size(); ++c) os << "---|";
+        os << "---|---|\n";
+        for (std::size_t k = 0; k < st.refine.points.size(); ++k) {
+          const RefinePoint& pt = st.refine.points[k];
+          const bool best = static_cast<int>(k) == st.refine.best;
+          os << "| " << (best ? "**" + std::to_string(pt.index) + "**" : std::to_string(pt.index)) << " | " << pt.move
+             << " |";
+          for (double v : pt.values) os << " " << g(v) << " |";
+          for (std::size_t i = 0; i < st.terms.size(); ++i)
+            os << " " << g(k < st.refine_responses.size() ? st.refine_responses[k][i] : NAN) << " |";
+          os << " " << g(pt.result.value, 4) << " | " << (pt.result.met ? "yes" : "no") << " |\n";
+        }
+        os << "\n";
+      }
+      os << st.refine_note << "\n\n";
+    }
+
     os << "### Final parameters\n\n| parameter | deck path | value | chosen by |\n|---|---|---|---|\n";
     for (const auto& p : st.final_parameters)
       os << "| " << md(p.symbol) << " | `" << p.path << "` | " << g(p.value, 6) << " | " << md(p.how) << " |\n";
     os << "\nThe complete " << st.protocol << " deck is `" << st.final_deck_file << "` (`culm " << st.command << " " << st.final_deck_file
        << "`).\n\n";
+    if (!st.curve_file.empty()) {
+      os << "The mean curve of the chosen point's runs is `" << st.curve_file << "`";
+      if (std::isfinite(st.curve_rmse)) os << "; its RMSE against the measured mean curve is " << g(st.curve_rmse, 4) << " N";
+      os << ".\n\n";
+    }
     for (const auto& f : plot_files)
-      if (f == "pareto-" + st.name + ".png" || f == "ascent-" + st.name + ".png")
-        os << "![" << (f[0] == 'p' ? "Pareto chart of |t|" : "Steepest-ascent path") << "](" << f << ")\n\n";
+      if (f == "pareto-" + st.name + ".png" || f == "ascent-" + st.name + ".png" || f == "curves-" + st.name + ".png")
+        os << "![" << (f[0] == 'p' ? "Pareto chart of |t|" : f[0] == 'a' ? "Steepest-ascent path" : "Measured and simulated mean curves")
+           << "](" << f << ")\n\n";
   }
+  if (twin) os << twin_markdown(*twin);
   if (plot_files.empty() && !plot_note.empty()) os << "No plots: " << plot_note << ".\n\n";
   os << "Files: `results.csv` (every run), `effects.csv`, `ascent.csv`, `final.toml` (the last stage's deck), "
         "`runs/<key>/` (each run's deck.toml, result.h5, curve.csv), `journal.jsonl` (what a restart reuses).\n";

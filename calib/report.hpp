@@ -11,6 +11,8 @@
 #include "calib/ascent.hpp"
 #include "calib/design.hpp"
 #include "calib/effects.hpp"
+#include "calib/objective.hpp"
+#include "calib/refine.hpp"
 #include "core/deck.hpp"
 
 namespace culm::calib {
@@ -68,6 +70,37 @@ struct StageReport {
   std::vector<FinalParameter> final_parameters;
   std::string final_deck_file;  ///< file name in DIR
   int runs = 0, failed = 0, broken = 0;
+  // the multi-response objective and the refinement (docs/model.md 8.2, 8.3)
+  bool objective = false;                ///< the stage screened and ascended on J
+  std::vector<ObjectiveTerm> terms;      ///< the objective's targets (the refinement's, without [[objective]])
+  std::vector<double> final_responses;   ///< the chosen point's mean of each term's response
+  bool final_met = false;                ///< every mean within its tolerance
+  bool refined = false;                  ///< the refinement ran
+  bool refine_taken = false;             ///< and its best point replaced the ascent's
+  RefineResult refine;
+  std::vector<std::vector<double>> refine_responses;  ///< per refinement point: the mean of each term's response
+  std::string refine_note;
+  std::string curve_file;   ///< curve-STAGE.csv: the mean curve of the chosen point's runs ("" when none)
+  double curve_rmse = 0;    ///< of that curve against the measured mean (NaN without one)
+  double wall_s = 0;        ///< the stage's wall time
+  int executed = 0;         ///< its runs that ran (not from the journal)
+};
+
+/// The twin experiment of a calibration: what the twin runs gave and what was recovered.
+struct TwinReport {
+  struct Parameter {
+    std::string symbol, path;
+    double truth = 0, recovered = 0, low = 0, high = 0;
+    std::string how;          ///< how the recovered value was chosen
+    bool identified = false;  ///< moved by the ascent or the refinement
+  };
+  std::vector<long> seeds;
+  std::string response, unit;
+  std::vector<double> twin_values;   ///< the response of each twin run
+  std::vector<double> final_values;  ///< of each run of the chosen point
+  double scatter_rms = 0;            ///< RMS over the grid of the twin curves' standard deviation
+  double curve_rmse = 0;             ///< the chosen point's mean curve against the twin mean curve
+  std::vector<Parameter> parameters;
 };
 
 /// effects.csv: stage, kind, symbol, path, column, means, effect, variance, t, significant,
@@ -79,7 +112,8 @@ std::string ascent_csv(const std::vector<StageReport>& stages);
 /// report.md.
 std::string report_markdown(const std::vector<StageReport>& stages, const std::string& deck_name,
                              const std::map<std::string, std::string>& summary,
-                             const std::vector<std::string>& plot_files, const std::string& plot_note);
+                             const std::vector<std::string>& plot_files, const std::string& plot_note,
+                             const TwinReport* twin = nullptr);
 
 /// Where tools/plot_calibration.py is: $CULM_PLOT_SCRIPT, or next to the executable
 /// (<exe>/../../tools, <exe>/../tools, <exe>/../share/culm/tools). Empty when not found.

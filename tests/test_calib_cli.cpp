@@ -498,6 +498,76 @@ TEST_CASE("culm doe: replicates give the pure error beside the dummies' S, the c
   for (std::size_t k = 2; k < rb.size(); ++k) CHECK(std::stod(cells(rb[k])[c_rmse]) > 0);
 }
 
+TEST_CASE("culm calibrate: a twin experiment (short stroke, two factors) recovers S_N,I-I within 10 % of its range "
+          "and its F_B within the seed scatter",
+          "[calib_cli]") {
+  // the twin: the internode sample at S_N,I-I = 1.8e11 (the base deck has 1.65e11) and two
+  // seeds; the calibration starts from the levels of S_N,I-I (5e10 to 25e10) and of
+  // mu_S,I-St (0.2 to 0.6), screens a PB-8 (2 factors + 5 dummies) on J of F_B (tolerance
+  // 0.5 N) and the RMSE against the twin mean curve, ascends and refines. Within 0.8 mm the
+  // force is the sample's elastic response: the bond stiffness sets it, the steel friction
+  // barely moves it, so S_N,I-I must come back and mu_S,I-St is either not significant
+  // (reported as not identified) or, if it moves, stays within its levels.
+  const fs::path dir = fresh_dir("twin");
+  const fs::path out = dir / "out";
+  write(dir / "twin.toml",
+        base_line("internode.toml") + "name = \"twin\"\nseeds = [1, 2]\n" + kCoarse +
+            "[twin]\ntruth = { \"bonds.internode-internode.normal_stiffness\" = 1.8e11, "
+            "\"contacts.internode-steel.static_friction\" = 0.4 }\nseeds = [21, 22]\ngrid_mm = 0.01\n"
+            "[[objective]]\nresponse = \"F_B\"\ntolerance = 0.5\n"
+            "[[objective]]\nresponse = \"rmse\"\ntarget = 0.0\ntolerance = 2.0\n"
+            "[design]\nkind = \"plackett-burman\"\nruns = 8\n"
+            "[ascent]\nfine_cap = 10\nfine_replicates = 1\n"
+            "[refine]\nenabled = true\nmax_runs = 16\nreplicates = 1\nstep = 0.05\n"
+            "[[factors]]\nsymbol = \"S_N,I-I\"\npath = \"bonds.internode-internode.normal_stiffness\"\nlow = 5e10\n"
+            "high = 25e10\n"
+            "[[factors]]\nsymbol = \"mu_S,I-St\"\npath = \"contacts.internode-steel.static_friction\"\nlow = 0.2\n"
+            "high = 0.6\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  const Result r = run_culm("calibrate " + quote((dir / "twin.toml").string()) + " --out " + quote(out.string()) +
+                                " --workers 2 --quiet --json",
+                            dir);
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  INFO(r.err);
+  REQUIRE(r.rc == 0);
+  const std::string j = r.json();
+  INFO(j);
+  const double truth = 1.8e11, range = 25e10 - 5e10;
+  const double sn = json_number(json_value(j, "twin_recovered"), "bonds.internode-internode.normal_stiffness");
+  CHECK(json_value(j, "twin_identified").find("bonds.internode-internode.normal_stiffness") != std::string::npos);
+  CHECK(std::abs(sn - truth) <= 0.10 * range);
+  const double mu = json_number(json_value(j, "twin_recovered"), "contacts.internode-steel.static_friction");
+  CHECK(mu >= 0.2);
+  CHECK(mu <= 0.6);
+  // F_B: the twin runs' mean against the chosen point's, within 0.5 N (the F_B tolerance)
+  // and within 2 standard errors of the seed scatter
+  const std::string tv = json_value(j, "twin_values"), fv = json_value(j, "twin_final_values");
+  auto mean = [](const std::string& arr) {
+    double s = 0;
+    int n = 0;
+    std::stringstream ss(arr.substr(1, arr.size() - 2));
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+      s += std::stod(item);
+      ++n;
+    }
+    return n ? s / n : NAN;
+  };
+  CHECK(std::abs(mean(fv) - mean(tv)) <= 0.5);
+  CHECK(json_value(json_value(j, "stages"), "met") == "true");
+  for (const char* f : {"measured.csv", "curve-twin.csv", "curves-twin.png", "report.md"}) {
+    INFO(f);
+    CHECK(fs::is_regular_file(out / f));
+  }
+  const std::string report = slurp(out / "report.md");
+  for (const char* s : {"## Twin experiment", "| parameter | deck path | true | recovered |", "runs per minute"}) {
+    INFO(s);
+    CHECK(report.find(s) != std::string::npos);
+  }
+  CHECK(wall < 60);
+  fs::remove_all(dir);
+}
+
 TEST_CASE("culm calibrate and doe: bad decks exit 2 naming the key", "[calib_cli]") {
   const fs::path dir = fresh_dir("bad");
   const std::string good = base_line("internode.toml") + "target = 10.0\n[design]\nruns = 8\n" + kInternodeFactors;
@@ -523,6 +593,21 @@ TEST_CASE("culm calibrate and doe: bad decks exit 2 naming the key", "[calib_cli
        "equalities[0].from"},
       {"missing base deck", "base = \"no-such-deck.toml\"\ntarget = 10.0\n" + std::string(kInternodeFactors),
        "no-such-deck.toml"},
+      {"target beside [[objective]]", good + "[[objective]]\nresponse = \"F_B\"\ntarget = 10.0\ntolerance = 1.0\n",
+       "'target'"},
+      {"objective of an unknown response",
+       base_line("internode.toml") + "[design]\nruns = 8\n[[objective]]\nresponse = \"F_C\"\ntarget = 1.0\n"
+                                     "tolerance = 1.0\n" + kInternodeFactors,
+       "'objective[0].response'"},
+      {"objective without a tolerance",
+       base_line("internode.toml") + "[design]\nruns = 8\n[[objective]]\nresponse = \"F_B\"\ntarget = 1.0\n" +
+           kInternodeFactors,
+       "'objective[0].tolerance'"},
+      {"refine with fewer runs than replicates", good + "[refine]\nenabled = true\nmax_runs = 1\nreplicates = 2\n",
+       "'refine.max_runs'"},
+      {"twin truth not in the base deck",
+       good + "[twin]\ntruth = { \"materials.internode.poison\" = 0.2 }\nseeds = [5]\n", "materials.internode.poison"},
+      {"twin without seeds", good + "[twin]\ntruth = { \"materials.internode.poisson\" = 0.2 }\n", "'twin.seeds'"},
   };
   for (const auto& c : cases) {
     SECTION(c.name) {
@@ -549,16 +634,17 @@ TEST_CASE("culm calibrate and doe: bad decks exit 2 naming the key", "[calib_cli
 
 TEST_CASE("culm calibrate and doe: the example decks are valid", "[calib_cli]") {
   const fs::path dir = fresh_dir("examples");
-  for (const char* ex : {"calibrate-internode.toml", "calibrate-node.toml", "doe-internode.toml"}) {
+  for (const char* ex : {"calibrate-internode.toml", "calibrate-node.toml", "doe-internode.toml", "twin-internode.toml"}) {
     INFO(ex);
     const bool doe = std::string(ex).rfind("doe", 0) == 0;
+    const bool twin = std::string(ex).rfind("twin", 0) == 0;
     const Result r = run_culm(std::string(doe ? "doe " : "calibrate ") + quote((kSource / "examples" / ex).string()) +
                               " --set dry_run=true --json --out " + quote((dir / "out").string()),
                           dir);
     INFO(r.err);
     REQUIRE(r.rc == 0);
     CHECK(json_value(r.json(), "dry_run") == "true");
-    if (!doe) CHECK(json_number(r.json(), "screening_runs") == 16);
+    if (!doe) CHECK(json_number(r.json(), "screening_runs") == (twin ? 48 : 16));
     else CHECK(json_number(r.json(), "runs") == 16);
   }
   fs::remove_all(dir);

@@ -7,6 +7,8 @@ Reads DIR/effects.csv and DIR/ascent.csv and writes, for every stage S in them:
   DIR/pareto-S.png  Pareto chart of |t| per factor (dummies hatched), the critical t as a line
   DIR/ascent-S.png  steepest-ascent path: mean F_B per row against the row number, each run
                     as a dot, the target as a line, the chosen row marked
+  DIR/curves-S.png  the measured mean curve (DIR/measured.csv, with its +-1 sd band) and the
+                    mean curve of the chosen point's runs (DIR/curve-S.csv) on one plot
 `culm calibrate` runs this itself; run it by hand to redraw the plots.
 """
 import csv
@@ -103,6 +105,34 @@ def ascent(rows, stage, out):
     return path
 
 
+def curves(out, stage):
+    sim = read_csv(os.path.join(out, "curve-%s.csv" % stage))
+    if not sim:
+        return None
+    meas = read_csv(os.path.join(out, "measured.csv"))
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    if meas:
+        x = [number(r["deflection_mm"]) for r in meas]
+        y = [number(r["force_N"]) for r in meas]
+        sd = [number(r["sd_N"]) for r in meas]
+        ax.plot(x, y, color="k", linewidth=1.5, label="measured mean (%s curves)" % meas[0].get("curves", "?"))
+        if all(math.isfinite(s) for s in sd):
+            ax.fill_between(x, [a - s for a, s in zip(y, sd)], [a + s for a, s in zip(y, sd)], color="0.8",
+                            label="measured +-1 sd")
+    x = [number(r["deflection_mm"]) for r in sim]
+    y = [number(r["force_N"]) for r in sim]
+    ax.plot(x, y, color="tab:red", linewidth=1.5, label="simulated mean, chosen point (%s runs)" % sim[0].get("curves", "?"))
+    ax.set_xlabel("deflection (mm)")
+    ax.set_ylabel("force (N)")
+    ax.set_title("Measured and simulated mean curves, stage %s" % stage)
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    path = os.path.join(out, "curves-%s.png" % stage)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv):
     if len(argv) != 2 or argv[1] in ("-h", "--help"):
         print(__doc__.strip())
@@ -117,6 +147,10 @@ def main(argv):
         print(pareto(effects, stage, out))
     for stage in stages_of(steps):
         print(ascent(steps, stage, out))
+    for stage in stages_of(effects + steps):
+        path = curves(out, stage)
+        if path:
+            print(path)
     return 0
 
 
