@@ -48,6 +48,10 @@ add_test(NAME example_mesh_box
 add_test(NAME tools_plot_curves_marks_F_B
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/plot_check.py ${CMAKE_SOURCE_DIR}/tools/plot_curves.py)
 
+# tools/replicate_study.py finds a known effect in every seed group of a synthetic screening
+add_test(NAME tools_replicate_study_finds_a_known_effect
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/replicate_study_check.py ${CMAKE_SOURCE_DIR}/tools/replicate_study.py)
+
 # The AVX-512 object (kernels/avx512.cpp) shares no symbol with the rest of the build.
 if(TARGET culm_kernels_avx512)
   add_test(NAME avx512_object_symbols
