@@ -40,7 +40,7 @@ struct AscentOptions {
   int fine_batch = 1;        ///< fine points per evaluator call; > 1 runs ahead (results past the stop are discarded)
   int extra_coarse = 0;      ///< further coarse steps beyond the range when no coarse point reaches the target
   /// Choose the fine point with the largest mean instead of the one closest to the target:
-  /// for a KPI that is the better the larger (the negated objective of docs/model.md 8.2,
+  /// for a KPI that is the better the larger (the negated objective of docs/model.md 8.3,
   /// whose target is the level at which it counts as met).
   bool choose_best = false;
 };

@@ -215,7 +215,7 @@ std::vector<double> run_points(Calibrating& cal, const StageSpec& st, const Asce
     if (st.objective.empty()) {
       y.push_back(response_of(r, cal.c.response.value));
     } else {
-      // the ascent runs on -J towards -1 (docs/model.md 8.2)
+      // the ascent runs on -J towards -1 (docs/model.md 8.3)
       add_objective(st.objective, r);
       y.push_back(-response_of(r, objective_value_name()));
     }
@@ -278,7 +278,7 @@ std::vector<double> ascend(Calibrating& cal, const StageSpec& st, const AscentPl
     return chosen;
   }
   // with [[objective]] the ascent runs on -J (a factor that raises J moves down) towards
-  // J = 1 and chooses the fine point with the lowest J (docs/model.md 8.2)
+  // J = 1 and chooses the fine point with the lowest J (docs/model.md 8.3)
   const bool obj = !st.objective.empty();
   const double aim = obj ? -1.0 : st.target;
   std::vector<AscentFactor> afs;
@@ -394,7 +394,7 @@ RefineValue point_value(const Objective& o, const std::vector<JobResult>& runs) 
   return {finite_mean(j), o.met(mean_responses(o, runs))};
 }
 
-// 3c. The refinement (docs/model.md 8.3): a bounded Nelder-Mead on the ascent factors from
+// 3c. The refinement (docs/model.md 8.4): a bounded Nelder-Mead on the ascent factors from
 // the chosen point when it misses the targets; its best point replaces the chosen one when it
 // meets them or has a lower objective.
 void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, StageRun& sr, std::vector<double>& chosen) {
@@ -613,6 +613,9 @@ StageRun run_stage(Calibrating& cal, std::size_t k, const Deck* previous, const 
   return sr;
 }
 
+// results.csv's stage of the twin runs (a stage name has no parentheses, so no stage has it)
+constexpr const char* kTwinStage = "(twin)";
+
 // The twin experiment (docs/calibration.md): the first stage's start deck at the true values,
 // one run per twin seed; their curves become the measured curves (measured.csv and every
 // run's rmse), their mean responses the targets the deck leaves out.
@@ -626,7 +629,7 @@ std::vector<RunRecord> run_twin(Calibration& c, Sweep& sweep, const fs::path& ou
   std::vector<RunRecord> records;
   for (std::size_t r = 0; r < tw.seeds.size(); ++r) {
     runs.push_back(make_run("twin-s" + std::to_string(tw.seeds[r]), d, tw.seeds[r]));
-    records.push_back(record_of("twin", "twin", 0, static_cast<int>(r), runs.back(), c.column_paths));
+    records.push_back(record_of(kTwinStage, "twin", 0, static_cast<int>(r), runs.back(), c.column_paths));
   }
   const auto res = sweep.run(runs, "twin");
   std::vector<fs::path> files;
@@ -664,7 +667,7 @@ TwinReport twin_report(const Calibrating& cal, const std::vector<StageRun>& done
   tr.unit = c.response.unit;
   std::vector<fs::path> twin_files;
   for (const auto& r : cal.records)
-    if (r.stage == "twin") {
+    if (r.stage == kTwinStage && r.phase == "twin") {
       tr.twin_values.push_back(response_of(r.result, c.response.value));
       twin_files.push_back(cal.out_dir / "runs" / r.key / "curve.csv");
     }

@@ -28,8 +28,10 @@ bool is_sweep_deck(const Deck& deck) {
 }
 
 int cmd_check_sweep(Deck& deck, const std::string& out_dir, bool json, long seed, bool quiet) {
-  // a calibrate deck has a target (or stages); a doe deck has neither
-  const bool calibrate = deck.find("target") != nullptr || deck.find("stages") != nullptr;
+  // a calibrate deck has a target, stages, an objective, a twin or a refinement; a doe deck
+  // has none of them
+  bool calibrate = false;
+  for (const char* k : {"target", "stages", "objective", "twin", "refine"}) calibrate = calibrate || deck.find(k) != nullptr;
   deck.set_value("dry_run", Toml(true));
   SweepOptions o;
   o.workers = 1;

@@ -1,6 +1,6 @@
 #pragma once
 /// \file objective.hpp
-/// The multi-response objective of a calibration (docs/model.md 8.2): targets for several
+/// The multi-response objective of a calibration (docs/model.md 8.3): targets for several
 /// responses of a run, each with a tolerance and a weight, combined into one number
 ///
 ///   J = sum_i w_i ((y_i - t_i) / tol_i)^2 / sum_i w_i,

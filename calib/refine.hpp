@@ -1,6 +1,6 @@
 #pragma once
 /// \file refine.hpp
-/// The local refinement after the steepest ascent (docs/model.md 8.3): a Nelder-Mead simplex
+/// The local refinement after the steepest ascent (docs/model.md 8.4): a Nelder-Mead simplex
 /// search on the ascent factors inside their bounds, capped in evaluations, that stops as
 /// soon as a point meets the targets. Points are run in batches (the first simplex, a
 /// shrink) through the caller's evaluator, as the ascent's are.

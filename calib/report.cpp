@@ -298,9 +298,9 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
     }
     if (!st.terms.empty()) {
       os << (st.objective ? "J = sum w_i ((y_i - t_i) / tol_i)^2 / sum w_i, the weighted mean of the squared "
-                            "deviations in tolerances (docs/model.md 8.2); a point meets the targets when the mean "
+                            "deviations in tolerances (docs/model.md 8.3); a point meets the targets when the mean "
                             "of each response is within its tolerance.\n\n"
-                          : "The refinement's target (docs/model.md 8.3): the mean within the tolerance.\n\n");
+                          : "The refinement's target (docs/model.md 8.4): the mean within the tolerance.\n\n");
       os << "| response | target | tolerance | weight | chosen point | within |\n|---|---|---|---|---|---|\n";
       for (std::size_t i = 0; i < st.terms.size(); ++i) {
         const ObjectiveTerm& tm = st.terms[i];
@@ -387,16 +387,21 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
             "run too.\n\n";
     }
     os << "Outcome: " << st.outcome << ".";
-    if (st.chosen_row > 0) os << " Chosen: no. " << st.chosen_row << ".";
-    os << " Mean of " << st.final_runs.size() << " run" << (st.final_runs.size() == 1 ? "" : "s") << ": "
-       << f2(st.final_mean) << " " << u << " ("
-       << (std::isfinite(st.signed_deviation) ? g(100 * st.signed_deviation, 3) : "-") << " % from the target "
-       << f2(st.target) << " " << u << ").\n\n";
+    if (st.refine_taken) os << " Chosen: the refinement's point " << st.refine.points[static_cast<std::size_t>(st.refine.best)].index << ".";
+    else if (st.chosen_row > 0) os << " Chosen: no. " << st.chosen_row << ".";
+    if (st.objective)
+      os << " Mean J of its " << st.final_runs.size() << " run" << (st.final_runs.size() == 1 ? "" : "s") << ": "
+         << g(st.final_mean, 4) << "; targets " << (st.final_met ? "met" : "not met") << ".\n\n";
+    else
+      os << " Mean of " << st.final_runs.size() << " run" << (st.final_runs.size() == 1 ? "" : "s") << ": "
+         << f2(st.final_mean) << " " << u << " ("
+         << (std::isfinite(st.signed_deviation) ? g(100 * st.signed_deviation, 3) : "-") << " % from the target "
+         << f2(st.target) << " " << u << ").\n\n";
     for (const auto& n : st.ascent_notes) os << "- " << n << "\n";
     if (!st.ascent_notes.empty()) os << "\n";
 
     if (st.refined || !st.refine_note.empty()) {
-      os << "### Refinement (bounded Nelder-Mead, docs/model.md 8.3)\n\n";
+      os << "### Refinement (bounded Nelder-Mead, docs/model.md 8.4)\n\n";
       if (st.refined) {
         os << "| no. | move |";
         for (const auto& s : st.ascent_symbols) os << " " << md(s) << " |";

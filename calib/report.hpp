@@ -70,7 +70,7 @@ struct StageReport {
   std::vector<FinalParameter> final_parameters;
   std::string final_deck_file;  ///< file name in DIR
   int runs = 0, failed = 0, broken = 0;
-  // the multi-response objective and the refinement (docs/model.md 8.2, 8.3)
+  // the multi-response objective and the refinement (docs/model.md 8.3, 8.4)
   bool objective = false;                ///< the stage screened and ascended on J
   std::vector<ObjectiveTerm> terms;      ///< the objective's targets (the refinement's, without [[objective]])
   std::vector<double> final_responses;   ///< the chosen point's mean of each term's response

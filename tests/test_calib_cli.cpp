@@ -499,25 +499,26 @@ TEST_CASE("culm doe: replicates give the pure error beside the dummies' S, the c
 }
 
 TEST_CASE("culm calibrate: a twin experiment (short stroke, two factors) recovers S_N,I-I within 10 % of its range "
-          "and its F_B within 0.2 N",
+          "and its F_B within 0.1 N",
           "[calib_cli]") {
   // the twin: the internode sample at S_N,I-I = 1.8e11 (the base deck has 1.65e11) and two
   // seeds; the calibration starts from the levels of S_N,I-I (5e10 to 25e10) and of
   // mu_S,I-St (0.2 to 0.6), screens a PB-8 (2 factors + 5 dummies) on J of F_B (tolerance
-  // 0.2 N) and the RMSE against the twin mean curve (1 N), ascends and refines. Within 0.8 mm
-  // the force is the sample's elastic response: F_B is about 9.6 N and moves by about 0.35 N
-  // per 10 % of S_N,I-I's range (2e10), the two seeds differ by 0.1 N; the steel friction
-  // barely moves it. So S_N,I-I must come back within 10 % of its range (0.2 N of F_B plus
-  // the seed scatter is about 7 %), and mu_S,I-St is either not significant (reported as not
-  // identified) or, if it moves, stays within its levels.
+  // 0.1 N) and the RMSE against the twin mean curve (2 N: a run's smoothed curve against
+  // the raw twin curves is about 1.1 N off at this speed), ascends and refines. Within
+  // 0.8 mm the force is the sample's elastic response: F_B is about 9.6 N and moves by about
+  // 0.2 N per 10 % of S_N,I-I's range (2e10) near the truth, the seeds differ by 0.1 N; the
+  // steel friction barely moves it. So S_N,I-I must come back within 10 % of its range, and
+  // mu_S,I-St is either not significant (reported as not identified) or, if it moves, stays
+  // within its levels.
   const fs::path dir = fresh_dir("twin");
   const fs::path out = dir / "out";
   write(dir / "twin.toml",
         base_line("internode.toml") + "name = \"twin\"\nseeds = [1, 2]\n" + kCoarse +
             "[twin]\ntruth = { \"bonds.internode-internode.normal_stiffness\" = 1.8e11, "
             "\"contacts.internode-steel.static_friction\" = 0.4 }\nseeds = [21, 22]\ngrid_mm = 0.01\n"
-            "[[objective]]\nresponse = \"F_B\"\ntolerance = 0.2\n"
-            "[[objective]]\nresponse = \"rmse\"\ntarget = 0.0\ntolerance = 1.0\n"
+            "[[objective]]\nresponse = \"F_B\"\ntolerance = 0.1\n"
+            "[[objective]]\nresponse = \"rmse\"\ntarget = 0.0\ntolerance = 2.0\n"
             "[design]\nkind = \"plackett-burman\"\nruns = 8\n"
             "[ascent]\nfine_cap = 10\nfine_replicates = 1\n"
             "[refine]\nenabled = true\nmax_runs = 16\nreplicates = 1\nstep = 0.05\n"
@@ -541,7 +542,7 @@ TEST_CASE("culm calibrate: a twin experiment (short stroke, two factors) recover
   const double mu = json_number(json_value(j, "twin_recovered"), "contacts.internode-steel.static_friction");
   CHECK(mu >= 0.2);
   CHECK(mu <= 0.6);
-  // F_B: the twin runs' mean against the chosen point's, within its tolerance 0.2 N
+  // F_B: the twin runs' mean against the chosen point's, within its tolerance 0.1 N
   const std::string tv = json_value(j, "twin_values"), fv = json_value(j, "twin_final_values");
   auto mean = [](const std::string& arr) {
     double s = 0;
@@ -554,7 +555,7 @@ TEST_CASE("culm calibrate: a twin experiment (short stroke, two factors) recover
     }
     return n ? s / n : NAN;
   };
-  CHECK(std::abs(mean(fv) - mean(tv)) <= 0.2);
+  CHECK(std::abs(mean(fv) - mean(tv)) <= 0.1);
   CHECK(json_value(json_value(j, "stages"), "met") == "true");
   for (const char* f : {"measured.csv", "curve-twin.csv", "curves-twin.png", "report.md"}) {
     INFO(f);

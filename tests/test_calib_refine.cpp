@@ -1,5 +1,5 @@
-// The refinement after the ascent (calib/refine.hpp, docs/model.md 8.3) on analytic
-// responses, and the multi-response objective J (calib/objective.hpp, docs/model.md 8.2).
+// The refinement after the ascent (calib/refine.hpp, docs/model.md 8.4) on analytic
+// responses, and the multi-response objective J (calib/objective.hpp, docs/model.md 8.3).
 #include <catch2/catch.hpp>
 
 #include <cmath>
