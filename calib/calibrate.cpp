@@ -416,12 +416,32 @@ void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, Stage
     rep.refine_note = "No refinement: the ascent's point meets the targets.";
     return;
   }
-  std::vector<double> lo, hi;
-  for (std::size_t a = 0; a < plan.factors.size(); ++a) {
+  // the ascent factors with the largest |t| (max_factors of them) move; the others keep the
+  // ascent's values
+  std::vector<std::size_t> moving(plan.factors.size());
+  for (std::size_t a = 0; a < moving.size(); ++a) moving[a] = a;
+  auto abs_t = [&](std::size_t a) {
+    const EffectRow& e = rep.effects.factors[plan.factors[a]];
+    return std::abs(rep.effects.error == ErrorSource::replicates ? e.t_pure : e.t);
+  };
+  std::stable_sort(moving.begin(), moving.end(), [&](std::size_t a, std::size_t b) { return abs_t(a) > abs_t(b); });
+  if (st.refine.max_factors > 0 && moving.size() > static_cast<std::size_t>(st.refine.max_factors))
+    moving.resize(static_cast<std::size_t>(st.refine.max_factors));
+  std::sort(moving.begin(), moving.end());
+  std::vector<double> lo, hi, from;
+  for (std::size_t a : moving) {
     const SweepFactor& f = st.factors[plan.factors[a]];
     lo.push_back(std::min(f.low, chosen[a]));
     hi.push_back(std::max(f.high, chosen[a]));
+    from.push_back(chosen[a]);
+    rep.refine_symbols.push_back(f.symbol);
   }
+  const std::vector<double> ascent_values = chosen;
+  auto full = [&](const std::vector<double>& x) {
+    std::vector<double> v = ascent_values;
+    for (std::size_t m = 0; m < moving.size(); ++m) v[moving[m]] = x[m];
+    return v;
+  };
   const int reps = st.refine.replicates;
   int counter = 0;
   std::vector<std::vector<double>> responses;
@@ -433,7 +453,7 @@ void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, Stage
       for (int r = 0; r < reps; ++r) {
         const long seed = cal.c.seeds.at(static_cast<std::size_t>(r));
         const std::string key = st.name + "-refine" + zero_padded(counter, 2) + "-s" + std::to_string(seed);
-        runs.push_back(make_run(key, plan.point(st, x), seed));
+        runs.push_back(make_run(key, plan.point(st, full(x)), seed));
         cal.records.push_back(record_of(st.name, "refine", counter, r, runs.back(), cal.c.column_paths));
       }
     }
@@ -456,7 +476,7 @@ void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, Stage
   RefineOptions ro;
   ro.max_evaluations = std::max(1, st.refine.max_runs / reps);
   ro.initial_step = st.refine.step;
-  rep.refine = refine_nelder_mead(chosen, lo, hi, evaluate, ro, &start);
+  rep.refine = refine_nelder_mead(from, lo, hi, evaluate, ro, &start);
   rep.refined = true;
   rep.refine_responses = responses;
   const RefineResult& rr = rep.refine;
@@ -474,7 +494,7 @@ void refine(Calibrating& cal, const StageSpec& st, const AscentPlan& plan, Stage
   }
   rep.refine_note = how + "Point " + std::to_string(best.index) + " (J = " + fmt(best.result.value, 4) + ", " +
                     (best.result.met ? "targets met" : "targets not met") + ") is taken.";
-  chosen = best.values;
+  chosen = full(best.values);
   rep.refine_taken = true;
   std::vector<JobResult> runs;
   for (const RunRecord* r : chosen_records(cal, st, rep)) runs.push_back(r->result);

@@ -65,6 +65,7 @@ StageSpec read_stage(Section& s, const Toml& raw, const fs::path& dir, const std
     st.refine.max_runs = static_cast<int>(r.integer("max_runs", 24, 1, 100000));
     st.refine.replicates = static_cast<int>(r.integer("replicates", 2, 1, 100));
     st.refine.step = r.number("step", 0.1, Range::open_closed(0, 1));
+    st.refine.max_factors = static_cast<int>(r.integer("max_factors", 4, 0, 1000));
     if (!st.objective.empty() && r.has("tolerance"))
       r.fail("tolerance", "not with [[objective]]: each objective table has its tolerance");
     st.refine.tolerance = r.number("tolerance", 0.0, Range::nonnegative());

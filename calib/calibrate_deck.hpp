@@ -33,6 +33,7 @@ struct RefineSpec {
   int max_runs = 24;          ///< most runs of the refinement (points x replicates)
   int replicates = 2;         ///< runs per point, with seeds[0], seeds[1], ...
   double step = 0.1;          ///< first simplex edge, a fraction of each factor's range
+  int max_factors = 4;        ///< the ascent factors with the largest |t| that move (0: all)
   double tolerance = 0;       ///< without [[objective]]: |mean - target| that counts as met (0: 1 % of the target)
 };
 

@@ -404,10 +404,10 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
       os << "### Refinement (bounded Nelder-Mead, docs/model.md 8.4)\n\n";
       if (st.refined) {
         os << "| no. | move |";
-        for (const auto& s : st.ascent_symbols) os << " " << md(s) << " |";
+        for (const auto& s : st.refine_symbols) os << " " << md(s) << " |";
         for (const auto& tm : st.terms) os << " " << md(tm.response.name) << " |";
         os << " J | met |\n|---|---|";
-        for (std::size_t c = 0; c < st.ascent_symbols.size() + st.terms.size(); ++c) os << "---|";
+        for (std::size_t c = 0; c < st.refine_symbols.size() + st.terms.size(); ++c) os << "---|";
         os << "---|---|\n";
         for (std::size_t k = 0; k < st.refine.points.size(); ++k) {
           const RefinePoint& pt = st.refine.points[k];

@@ -80,6 +80,7 @@ struct StageReport {
   RefineResult refine;
   std::vector<std::vector<double>> refine_responses;  ///< per refinement point: the mean of each term's response
   std::string refine_note;
+  std::vector<std::string> refine_symbols;  ///< the factors the refinement moved
   std::string curve_file;   ///< curve-STAGE.csv: the mean curve of the chosen point's runs ("" when none)
   double curve_rmse = 0;    ///< of that curve against the measured mean (NaN without one)
   double wall_s = 0;        ///< the stage's wall time
