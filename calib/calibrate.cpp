@@ -546,7 +546,9 @@ void finish_stage(Calibrating& cal, const StageSpec& st, bool last, const Ascent
   for (std::size_t a = 0; a < plan.factors.size(); ++a) {
     const SweepFactor& f = st.factors[plan.factors[a]];
     sr.chosen[f.path] = chosen[a];
-    how.push_back({f.symbol, f.path, chosen[a], rep.refine_taken ? "refinement (Nelder-Mead)" : "steepest ascent"});
+    const bool refined = rep.refine_taken && std::find(rep.refine_symbols.begin(), rep.refine_symbols.end(),
+                                                       f.symbol) != rep.refine_symbols.end();
+    how.push_back({f.symbol, f.path, chosen[a], refined ? "refinement (Nelder-Mead)" : "steepest ascent"});
   }
   std::sort(how.begin(), how.end(), [&](const FinalParameter& a, const FinalParameter& b) {
     auto pos = [&](const std::string& path) {

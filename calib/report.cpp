@@ -253,7 +253,7 @@ std::string twin_markdown(const TwinReport& tw) {
      << " against 2 standard errors " << g(2 * se, 3) << " |\n";
   os << "| mean curve | RMS of the curves' sd " << g(tw.scatter_rms, 3) << " N | RMSE " << g(tw.curve_rmse, 3)
      << " N against the twin mean | " << (tw.curve_rmse <= tw.scatter_rms ? "yes" : "no") << " |\n\n";
-  os << "| parameter | deck path | true | recovered | error (% of the range) | identified |\n|---|---|---|---|---|---|\n";
+  os << "| parameter | deck path | true | recovered | error (% of the range) | moved by the calibration |\n|---|---|---|---|---|---|\n";
   for (const auto& p : tw.parameters) {
     os << "| " << md(p.symbol) << " | `" << p.path << "` | " << g(p.truth) << " | " << g(p.recovered) << " | ";
     if (p.high > p.low) os << g(100 * (p.recovered - p.truth) / (p.high - p.low), 3);
@@ -261,7 +261,10 @@ std::string twin_markdown(const TwinReport& tw) {
     os << " | " << (p.identified ? "yes (" + md(p.how) + ")" : "no: " + md(p.how)) << " |\n";
   }
   os << "\nA factor the screening does not find significant stays at its midpoint (or its override): "
-        "these data cannot identify it, and its error says nothing of the method.\n\n";
+        "these data cannot identify it, and its error says nothing of the method. A factor that moved and "
+        "still misses its true value while the response and the curve agree within the seed scatter is not "
+        "identified either: the data admit other values (factors that act alike, as two stiffnesses, trade "
+        "one for the other).\n\n";
   return os.str();
 }
 
