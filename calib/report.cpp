@@ -314,7 +314,7 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
       }
       os << "\nTargets " << (st.final_met ? "met" : "not met") << " at the chosen point.\n\n";
     }
-    os << "Wall time " << g(st.wall_s, 4) << " s, " << st.executed << " runs ran ("
+    os << "The stage's wall time: " << g(st.wall_s, 4) << " s, " << st.executed << " runs ran ("
        << (st.wall_s > 0 ? g(60.0 * st.executed / st.wall_s, 3) : std::string("-")) << " per minute).\n\n";
     os << "Base: " << st.base << "; sample: " << st.sample << "; design: " << st.design_kind << "; " << st.runs
        << " runs, " << st.failed << " failed, " << st.broken << " broken into more than one piece.\n\n";

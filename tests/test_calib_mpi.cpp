@@ -207,12 +207,14 @@ TEST_CASE("mpirun -n 2 culm calibrate: the results, tables, report and final dec
     INFO(f);
     CHECK(slurp(dir.path / "mpi" / f) == slurp(dir.path / "one" / f));
   }
-  // but the wall time and the concurrent runs (one process of the kokkos backend runs one at
-  // a time, whatever --workers says: calib/sweep.cpp)
+  // but the wall time, the runs per minute and the concurrent runs (one process of the kokkos
+  // backend runs one at a time, whatever --workers says: calib/sweep.cpp)
   auto report = [](const fs::path& p) {
     std::string o;
     for (const auto& l : lines(slurp(p)))
-      if (l.find("wall time") == std::string::npos && l.find("concurrent runs") == std::string::npos) o += l + "\n";
+      if (l.find("wall time") == std::string::npos && l.find("per minute") == std::string::npos &&
+          l.find("concurrent runs") == std::string::npos)
+        o += l + "\n";
     return o;
   };
   CHECK(report(dir.path / "mpi" / "report.md") == report(dir.path / "one" / "report.md"));

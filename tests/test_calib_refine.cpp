@@ -114,7 +114,7 @@ TEST_CASE("Refinement stops at its cap, treats failed points as worst, and keeps
   CHECK_THROWS_AS(refine_nelder_mead({0.5}, {1.0}, {0.0}, eval, opt), std::invalid_argument);
 }
 
-TEST_CASE("Objective J: the weighted mean of squared deviations in tolerances (1e-12); met only when every mean "
+TEST_CASE("Objective J: the weighted mean of squared deviations in tolerances (1e-12), met only when every mean "
           "is within its tolerance",
           "[calib][refine]") {
   Objective o;
