@@ -54,7 +54,9 @@ std::vector<Example> examples() {
   for (const auto& e : fs::directory_iterator(fs::path(CULM_SOURCE_DIR) / "examples")) {
     if (e.path().extension() != ".toml") continue;
     culm::Deck d = culm::Deck::load(e.path().string());
-    Kind k = d.find("stages") || d.find("target") ? Kind::calibrate : d.find("base") ? Kind::doe
+    // a calibrate deck as culm check tells it (calib/cli_commands.cpp)
+    const bool cal = d.find("stages") || d.find("target") || d.find("objective") || d.find("twin") || d.find("refine");
+    Kind k = cal ? Kind::calibrate : d.find("base") ? Kind::doe
              : d.find("sample") || d.find("bending")                                ? Kind::bend
                                                                                       : Kind::scene;
     if (k == Kind::bend) {
