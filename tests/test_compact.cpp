@@ -141,7 +141,7 @@ TEST_CASE("compaction: bitwise the same curve at 1 and 2 threads (a bonded packi
   CHECK(same(a.peak_pressure_Pa, b.peak_pressure_Pa));
 }
 
-TEST_CASE("culm compact through the CLI: --json summary, compaction.csv, profile.csv; tools/plot_compaction.py "
+TEST_CASE("culm compact through the CLI: --json summary, compaction.csv, profile.csv, and tools/plot_compaction.py "
           "draws it and fits the same power law",
           "[compact][cli]") {
   ScratchDir dir("compact_cli");
@@ -225,7 +225,7 @@ TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments)
   CHECK(json_number(j, "peak_pressure_Pa") > 0);
 }
 
-TEST_CASE("[output] compression = 4 writes frames equal to the uncompressed ones (rtol 0) and deflated; "
+TEST_CASE("output compression = 4 writes frames equal to the uncompressed ones (rtol 0) and deflated, and "
           "frames = false writes the series and no frame",
           "[compact][cli][output]") {
   ScratchDir dir("compact_frames");
