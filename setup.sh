@@ -58,6 +58,6 @@ case "$mode" in
     # matplotlib builds its font cache on first use; built here once, so that tests that
     # plot at the same moment do not race to write it
     /usr/bin/python3 -c "import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot" 2>/dev/null || true
-    (cd "$build" && ctest --output-on-failure -j "$(nproc)")
+    (cd "$build" && ctest --output-on-failure -j 1)
     ;;
 esac
