@@ -452,24 +452,13 @@ CompactResult run_compaction(Deck& deck, const RunOptions& opt) {
   if (r.compacted_height_m > 0 && r.release_height_m > 0)
     r.spring_back = (r.release_height_m - r.compacted_height_m) / r.compacted_height_m;
   r.energy_J_per_kg = work / c.mass;
-  r.elements = sim.particles.size();
-  r.bonds = sim.bonds.size();
-  Index intact;
-  sim.bonds.count(intact, r.broken_tension, r.broken_shear);
+  fill_run_stats(sim, r);
   if (!r.samples.empty())
     for (const auto& kv : r.samples.back().broken) r.broken_by_pair[kv.first] = static_cast<Index>(kv.second);
   r.steps = s - s0;
   r.dt = dt;
   r.wall_s = wall;
   r.element_steps_per_s = wall > 0 ? static_cast<double>(r.elements) * r.steps / wall : 0;
-  r.kinetic_energy = sim.kinetic_energy();
-  r.bytes = sim.bytes();
-  r.phases = sim.phase_times();
-  r.split = sim.thread_split();
-  r.rebuilds = sim.rebuilds();
-  r.shifts = sim.reference_shifts();
-  r.pairs = sim.candidate_pairs();
-  r.touching = sim.touching_pairs();
   if (w) {
     // the series in result.h5, the curve and the profile in CSV files (written as .part
     // and renamed before the result is committed: a failed run leaves none)

@@ -281,19 +281,8 @@ RunSummary run_scene(Deck& deck, const RunOptions& opt) {
   r.sim_time = sim.time();
   r.dt = sim.dt();
   r.wall_s = wall;
-  r.elements = sim.particles.size();
-  r.bonds = sim.bonds.size();
-  Index intact;
-  sim.bonds.count(intact, r.broken_tension, r.broken_shear);
+  fill_run_stats(sim, r);
   r.element_steps_per_s = wall > 0 ? static_cast<double>(r.elements) * (nsteps - s0) / wall : 0;
-  r.kinetic_energy = sim.kinetic_energy();
-  r.bytes = sim.bytes();
-  r.phases = sim.phase_times();
-  r.split = sim.thread_split();
-  r.rebuilds = sim.rebuilds();
-  r.shifts = sim.reference_shifts();
-  r.pairs = sim.candidate_pairs();
-  r.touching = sim.touching_pairs();
   if (w) {
     series.write(*w);
     w->commit();

@@ -54,6 +54,26 @@ struct RunSummary {
   CheckpointCost checkpoints;
 };
 
+/// The solver's end-of-run figures that every protocol's summary carries (RunSummary,
+/// CompactResult: members of these names): elements, bonds and their failures, kinetic
+/// energy, memory, phase times, the threads' split, neighbour builds and shifts, candidate
+/// and touching pairs.
+template <class Summary>
+void fill_run_stats(Simulation& sim, Summary& r) {
+  r.elements = sim.particles.size();
+  r.bonds = sim.bonds.size();
+  Index intact;
+  sim.bonds.count(intact, r.broken_tension, r.broken_shear);
+  r.kinetic_energy = sim.kinetic_energy();
+  r.bytes = sim.bytes();
+  r.phases = sim.phase_times();
+  r.split = sim.thread_split();
+  r.rebuilds = sim.rebuilds();
+  r.shifts = sim.reference_shifts();
+  r.pairs = sim.candidate_pairs();
+  r.touching = sim.touching_pairs();
+}
+
 /// The `--json` object of the per-phase wall times, the neighbour builds and, at 2 threads
 /// or more, each loop's split among the threads (shares of its range: "split").
 class Json;
