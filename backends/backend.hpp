@@ -21,12 +21,19 @@
 #include <Kokkos_Core.hpp>
 #define CULM_INLINE KOKKOS_FORCEINLINE_FUNCTION
 #define CULM_LAMBDA KOKKOS_LAMBDA
+#if defined(__CUDA_ARCH__) || defined(__CUDACC__)
+#define CULM_OUTLINE KOKKOS_FUNCTION __noinline__
+#else
+#define CULM_OUTLINE KOKKOS_FUNCTION __attribute__((noinline))
+#endif
 #else
 // Kernels are small functions called from hot loops: always inline them.
 #if defined(__GNUC__)
 #define CULM_INLINE inline __attribute__((always_inline))
+#define CULM_OUTLINE __attribute__((noinline))
 #else
 #define CULM_INLINE inline
+#define CULM_OUTLINE
 #endif
 #define CULM_LAMBDA [=]
 #endif

@@ -187,6 +187,7 @@ Index Simulation::create_bonds_by_contact(double factor, std::vector<std::pair<i
 kernels::TableView Simulation::table_view() {
   kernels::TableView v{tables.ntypes(), contact_table_.span()};
   if (uniform_set_ >= 0) v.uniform = v.contact.ptr + uniform_set_;
+  v.first_law = first_law_;
   return v;
 }
 
@@ -254,6 +255,7 @@ void Simulation::upload_contact_table() {
   for (int w = 0; w < tables.worlds; ++w)
     for (int a = 0; a < T; ++a)
       for (int b = 0; b < T; ++b) ct[tables.idx(w, a, b)] = tables.contact_params(w, a, b);
+  first_law_ = std::all_of(ct.begin(), ct.end(), [](const ContactParams& s) { return s.law == 0; });
   contact_table_.assign(ct);
 }
 

@@ -290,6 +290,7 @@ class Simulation {
   Array<Index> bad_blk_;        ///< per sensor block: 1 + the last particle that went wrong
   Array<kernels::ContactParams> contact_table_;
   Index uniform_set_ = -1;   ///< the contact set all pairs share (kernels::TableView::uniform), -1: none
+  bool first_law_ = false;   ///< every contact set takes the registry's first law (kernels::TableView::first_law)
 };
 
 }  // namespace culm

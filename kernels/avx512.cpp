@@ -44,14 +44,19 @@ extern "C" void culm_avx512_capsule_pairs(const void* p, const void* c, const vo
 }
 
 extern "C" int culm_avx512_bond_range(const void* p, const void* b, double dt, const void* opt, long m0, long m1) {
-  return K::bond_range<K::BondV2Law, 8, K::ContactLaws>(as<K::ParticleView>(p), as<K::BondView>(b), dt,
-                                                         as<K::BondOptions>(opt), m0, m1);
+  const K::BondOptions& o = as<K::BondOptions>(opt);
+  return K::with_bond_copy<K::ContactLaws>(o, [&](auto laws, auto alternatives) -> int {
+    return K::bond_range<K::BondV2Law, 8, decltype(laws), decltype(alternatives)::value>(
+        as<K::ParticleView>(p), as<K::BondView>(b), dt, o, m0, m1);
+  });
 }
 
 extern "C" void culm_avx512_capsule_pair_range(const void* p, const void* c, const void* tab, double dt, long m0,
                                                long m1) {
-  K::pair_range<K::ContactLaws, 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), as<K::TableView>(tab), dt, m0,
-                                         m1);
+  const K::TableView& t = as<K::TableView>(tab);
+  K::with_laws_of<K::ContactLaws>(t.first_law, [&](auto laws) {
+    K::pair_range<decltype(laws), 8, true>(as<K::ParticleView>(p), as<K::PairView>(c), t, dt, m0, m1);
+  });
 }
 
 extern "C" void culm_avx512_finish_block(const void* args, long blk, double* m) {

@@ -37,9 +37,11 @@ struct BondOptions {
 };
 
 /// One batch of W bonds of compute_bonds (below).
-template <class Law, int W, class Laws = ContactLaws>
+template <class Law, int W, class Laws = ContactLaws, bool Alternatives = true>
 CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index batch,
                             int& broke) {
+  // the bond model's alternatives of the deck (BondOptions), none in the copy without them
+  const bool closest = Alternatives && opt.closest, reach = Alternatives && opt.reach;
   using R = math::Real<W>;
   using V = math::Vec3T<R>;
   using namespace math;
@@ -88,7 +90,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     bp.tau_lim = lanes([&](int l) { return set(l).tau_lim; });
     bp.cs = lanes([&](int l) { return set(l).cs; });
     bp.ct = lanes([&](int l) { return set(l).ct; });
-    if (opt.reach) bp.reach = lanes([&](int l) { return set(l).reach; });
+    if (reach) bp.reach = lanes([&](int l) { return set(l).reach; });
     if (opt.damping > 0) {
       bp.sqrt_kn = lanes([&](int l) { return set(l).sqrt_kn; });
       bp.sqrt_kt = lanes([&](int l) { return set(l).sqrt_kt; });
@@ -132,7 +134,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   };
   // a bond whose anchors are farther apart than its reach is lost (`range`), as a tension break
   const auto out_of_reach = [&](auto st, const BondGeomT<R>& g) {
-    if (!opt.reach) return st;
+    if (!reach) return st;
     const auto tension = st.tension | ((bp.reach > R(0.0)) & (g.length > bp.reach));
     return decltype(st){tension, st.shear & !tension};
   };
@@ -141,7 +143,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     // again rather than shared with the contact path, whose one form for both slowed the
     // tubes (no contacts) to 1.07 of their time (docs/journal/2026-12-23-runs-47-to-51.md, run 50's round)
     const BondGeomT<R> g =
-        opt.closest ? closest_geometry(gather_lanes<W>(p.axis, I), gather_lanes<W>(p.axis, J),
+        closest ? closest_geometry(gather_lanes<W>(p.axis, I), gather_lanes<W>(p.axis, J),
                                        gather_lanes<W>(p.radius, I), gather_lanes<W>(p.radius, J))
         : centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
                   : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
@@ -175,7 +177,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   const R ri = gather_lanes<W>(p.radius, I), rj = gather_lanes<W>(p.radius, J);
   const V vi = gather_lanes<W>(p.v, I), wi = gather_lanes<W>(p.w, I);
   const V vj = gather_lanes<W>(p.v, J), wj = gather_lanes<W>(p.w, J);
-  const bool axes = !centred || opt.capsules || opt.closest;
+  const bool axes = !centred || opt.capsules || closest;
   V axi, axj;
   if (axes) {
     axi = gather_lanes<W>(p.axis, I);
@@ -186,7 +188,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   using Mask = std::remove_cv_t<decltype(live_lanes)>;
   Mask failed = live_lanes & !live_lanes, tension = failed;
   if (!opt.contacts_only) {
-    const BondGeomT<R> g = opt.closest ? closest_geometry(axi, axj, ri, rj)
+    const BondGeomT<R> g = closest ? closest_geometry(axi, axj, ri, rj)
                            : centred   ? bond_geometry(xi, V{}, R(0), ri, xj, V{}, R(0), rj)
                                        : bond_geometry(xi, axi, si_anchor, ri, xj, axj, sj_anchor, rj);
     BondLoadsT<R> out;
@@ -290,13 +292,24 @@ bool compute_bonds(const ParticleView& p, const BondView& b, double dt, BondOpti
 }
 
 /// Bond batches over [m0, m1) (batch_range), in the calling thread; whether a bond broke.
-template <class Law, int W, class Laws = ContactLaws>
+template <class Law, int W, class Laws = ContactLaws, bool Alternatives = true>
 CULM_INLINE int bond_range(const ParticleView& p, const BondView& b, double dt, BondOptions opt, Index m0, Index m1) {
   Index b0, b1;
   batch_range(m0, m1, W, b0, b1);
   int broke = 0;
-  for (Index batch = b0; batch < b1; ++batch) bond_batch<Law, W, Laws>(p, b, dt, opt, batch, broke);
+  for (Index batch = b0; batch < b1; ++batch) bond_batch<Law, W, Laws, Alternatives>(p, b, dt, opt, batch, broke);
   return broke;
+}
+
+/// Calls f(laws, alternatives) for the copy of the sweep's bond kernel that opt takes: the
+/// registry's first law without the bond model's alternatives (`bond_point = "closest"`,
+/// `range`) where the deck takes neither and every contact set the first law (the usual
+/// case), else every law and alternative (with_laws_of's reasons; the alternatives' code,
+/// inlined, took the usual case's registers).
+template <class Laws, class F>
+CULM_INLINE decltype(auto) with_bond_copy(const BondOptions& opt, const F& f) {
+  if (opt.tab.first_law && !opt.closest && !opt.reach) return f(FirstLaw<Laws>{}, std::false_type{});
+  return f(Laws{}, std::true_type{});
 }
 
 }  // namespace culm::kernels

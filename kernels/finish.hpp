@@ -170,7 +170,7 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
     const Index k = k0 + l;
     if (gv.off(k + 1) > gv.off(k)) {
       Vec3 Fg, Tg;
-      wall_contacts<Laws>(p, gv, tab, dt, k, blk, Fg, Tg);
+      wall_contacts_outline<Laws>(p, gv, tab, dt, k, blk, Fg, Tg);
       S.fx[l] += Fg.x; S.fy[l] += Fg.y; S.fz[l] += Fg.z;
       S.tx[l] += Tg.x; S.ty[l] += Tg.y; S.tz[l] += Tg.z;
     }

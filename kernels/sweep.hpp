@@ -89,8 +89,12 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
     dispatch<W>({false, c.capsules && has_object_copy<Laws>::value}, [&](auto on) {
       using On = decltype(on);
       if constexpr (On::isa == Isa::Avx512) culm_avx512_capsule_pair_range(&p, &c, &tab, dt, m0, m1);
-      else if (c.capsules) compiled_for<On::isa>([&]() CULM_BODY { pair_range<Laws, On::lanes, true>(p, c, tab, dt, m0, m1); })();
-      else compiled_for<On::isa>([&]() CULM_BODY { pair_range<Laws, On::lanes, false>(p, c, tab, dt, m0, m1); })();
+      else
+        with_laws_of<Laws>(tab.first_law, [&](auto laws) {
+          using L = decltype(laws);
+          if (c.capsules) compiled_for<On::isa>([&]() CULM_BODY { pair_range<L, On::lanes, true>(p, c, tab, dt, m0, m1); })();
+          else compiled_for<On::isa>([&]() CULM_BODY { pair_range<L, On::lanes, false>(p, c, tab, dt, m0, m1); })();
+        });
     });
   };
   const auto bonds = [=](Index m0, Index m1) -> int {
@@ -98,7 +102,12 @@ Index sweep_steps(const ParticleView& p, const PairView& c, const TableView& tab
     return dispatch<W>({true, has_object_copy<BondLaw>::value && has_object_copy<Laws>::value}, [&](auto on) -> int {
       using On = decltype(on);
       if constexpr (On::isa == Isa::Avx512) return culm_avx512_bond_range(&p, &b, dt, &opt, m0, m1);
-      else return compiled_for<On::isa>([&]() CULM_BODY { return bond_range<BondLaw, On::lanes, Laws>(p, b, dt, opt, m0, m1); })();
+      else
+        return with_bond_copy<Laws>(opt, [&](auto laws, auto alternatives) -> int {
+          using L = decltype(laws);
+          constexpr bool A = decltype(alternatives)::value;
+          return compiled_for<On::isa>([&]() CULM_BODY { return bond_range<BondLaw, On::lanes, L, A>(p, b, dt, opt, m0, m1); })();
+        });
     });
   };
   // the final pass's arguments for the steps before the last and for the last

@@ -169,6 +169,9 @@ struct TableView {
   /// The set every candidate pair takes where they all take one (all particles of one type
   /// in one world): read without a lookup per pair; null: looked up pair by pair.
   const ContactParams* uniform = nullptr;
+  /// Every set takes the first law of the registry: the pair and bond kernels of the sweep
+  /// take their copies compiled for that law alone (with_laws_of, kernels/laws/law.hpp).
+  bool first_law = false;
   CULM_INLINE const ContactParams& at(int world, int a, int b) const {
     return contact((static_cast<Index>(world) * ntypes + a) * ntypes + b);
   }

@@ -468,4 +468,12 @@ CULM_INLINE void wall_contacts(const ParticleView& p, const GeomView& gv, const 
   }
 }
 
+/// wall_contacts as a call of its own: the walls' code, of every kind and law, kept out of
+/// the final pass that calls it for the few particles with wall candidates.
+template <class Laws>
+CULM_OUTLINE void wall_contacts_outline(const ParticleView& p, const GeomView& gv, const TableView& tab, double dt,
+                                        Index i, Index blk, Vec3& F, Vec3& T) {
+  wall_contacts<Laws>(p, gv, tab, dt, i, blk, F, T);
+}
+
 }  // namespace culm::kernels

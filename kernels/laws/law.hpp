@@ -172,6 +172,28 @@ constexpr bool check_contact_law() {
   return true;
 }
 
+/// The list of the first law of a list alone.
+template <class Laws>
+struct FirstLawOf;
+template <class L0, class... L>
+struct FirstLawOf<LawList<L0, L...>> {
+  using type = LawList<L0>;
+};
+template <class Laws>
+using FirstLaw = typename FirstLawOf<Laws>::type;
+
+/// Calls f(list) with the list of laws a kernel is compiled for: the first law of Laws alone
+/// where every contact set takes it (TableView::first_law: the usual case), else the whole
+/// list. Compiled for the whole list, a kernel carries the other laws' code and its choice
+/// of law per batch, which cost the first law's contacts registers and instructions
+/// (docs/architecture.md, the contact-law interface).
+template <class Laws, class F>
+CULM_INLINE decltype(auto) with_laws_of(bool first_law, const F& f) {
+  if constexpr (Laws::size > 1)
+    if (first_law) return f(FirstLaw<Laws>{});
+  return f(Laws{});
+}
+
 /// Calls f(L{}) for the law L at index `law` of the list (nothing for an index outside);
 /// host code (deck reading, tables). The kernels' per-contact choice is force_of_law.
 template <class... L, class F>
