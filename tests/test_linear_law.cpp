@@ -81,6 +81,18 @@ Impact impact(bool on_plane, double e, double kn, double v0, double dt = 0) {
   return res;
 }
 
+/// Every particle's position, velocity and angular velocity, for bitwise comparisons.
+std::vector<Vec3> motion_state(Simulation& sim) {
+  sim.particles.to_host();
+  std::vector<Vec3> s;
+  for (Index k = 0; k < sim.particles.size(); ++k) {
+    s.push_back(sim.particles.x[k]);
+    s.push_back(sim.particles.v[k]);
+    s.push_back(sim.particles.w[k]);
+  }
+  return s;
+}
+
 }  // namespace
 
 TEST_CASE("linear law: normal force k_n delta through the contact path, sphere-sphere and sphere-plane (rel 1e-12)",
@@ -206,23 +218,13 @@ TEST_CASE("contact laws per pair: a heap whose pairs take Hertz-Mindlin and the 
     sim.geometries.push_back(T::plane(2, Vec3{0, 0, -(r + 2e-5)}, Vec3{0, 0, 1}));
     sim.settings.dt = 2e-7;
   };
-  const auto state = [](Simulation& sim) {
-    sim.particles.to_host();
-    std::vector<Vec3> s;
-    for (Index k = 0; k < sim.particles.size(); ++k) {
-      s.push_back(sim.particles.x[k]);
-      s.push_back(sim.particles.v[k]);
-      s.push_back(sim.particles.w[k]);
-    }
-    return s;
-  };
   std::vector<std::vector<Vec3>> runs;
   const std::string paths = T::on_each_dispatch([&] {
     Simulation sim;
     build(sim, true);
     sim.initialize();
     sim.advance(400);
-    runs.push_back(state(sim));
+    runs.push_back(motion_state(sim));
   });
   INFO("dispatch paths: " << paths);
   for (std::size_t k = 1; k < runs.size(); ++k) CHECK(T::same_bits(runs[k], runs[0]));
@@ -231,7 +233,7 @@ TEST_CASE("contact laws per pair: a heap whose pairs take Hertz-Mindlin and the 
   build(hm, false);
   hm.initialize();
   hm.advance(400);
-  CHECK_FALSE(T::same_bits(state(hm), runs[0]));
+  CHECK_FALSE(T::same_bits(motion_state(hm), runs[0]));
 }
 
 TEST_CASE("contact law keys in decks: law names, required and foreign keys, ranges (exit-2 errors naming the key)",
@@ -272,4 +274,63 @@ TEST_CASE("contact law keys in decks: law names, required and foreign keys, rang
   fails("[contacts.a-a]\nlaw = \"linear\"\nrestitution = 0.5\nstatic_friction = 0.5\nnormal_stiffness = 1e4\n"
         "tangential_stiffness_ratio = 0.0\n",
         "tangential_stiffness_ratio");
+}
+
+TEST_CASE("the sweep copies of the pair and bond kernels, for the first law alone and for every law, give the "
+          "same bits: a Hertz-Mindlin scene of bonded chains, free elements and a wall, with and without a linear "
+          "set for a material it does not use, on every dispatch path",
+          "[linear][lanes][bonds]") {
+  // materials 0 and 1 in the scene, 2 unused; with `linear_unused` the sets of 2 take the
+  // linear law, so the table no longer takes the first law alone (TableView::first_law)
+  const auto build = [](Simulation& sim, bool linear_unused) {
+    T::setup_tables(sim, {T::internode(), T::internode(), T::internode()}, T::coefficients(0.5, 0.3, 0.02));
+    sim.tables.materials[1].name = "b";
+    sim.tables.materials[2].name = "c";
+    if (linear_unused)
+      for (int a = 0; a < 3; ++a) sim.tables.set_contact(0, a, 2, linear(0.6, 0.3, 3e3));
+    BondPairParams bp{1e11, 4e10, 2e6, 2e6, 0.9, true};
+    for (int a = 0; a < 2; ++a)
+      for (int b = a; b < 2; ++b) sim.tables.set_bond(0, a, b, bp);
+    // chains of 3 capsules along x (bonded tip to tip), crossed by free spheres moving at
+    // up to 0.5 m/s, above a floor: pairs, bonds with their overlaid contacts and walls
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-1, 1);
+    const double r = 1e-3, len = 6e-3, gap = 1e-4;
+    for (int b = 0; b < 5; ++b)
+      for (int c = 0; c < 3; ++c)
+        for (int a = 0; a < 3; ++a) {
+          const Vec3 x{a * (len + gap), b * 2.5 * r, c * 2.5 * r};
+          sim.particles.add(T::capsule(sim, (a + b) % 2, x, Vec3{1, 0, 0}, r, len, Vec3{0.05 * u(rng), 0, 0}));
+        }
+    REQUIRE(sim.create_bonds_by_contact(1.1) == 30);
+    // each chain's far tip met by a free sphere 5 um away, approaching at about 0.5 m/s
+    const double tip = 2 * (len + gap) + 0.5 * len;
+    for (int b = 0; b < 5; ++b)
+      for (int c = 0; c < 3; ++c) {
+        const Vec3 xs{tip + r + 5e-6, b * 2.5 * r + 0.2 * r * u(rng), c * 2.5 * r + 0.2 * r * u(rng)};
+        sim.particles.add(T::sphere(sim, c % 2, xs, r, Vec3{-0.5 + 0.1 * u(rng), 0.1 * u(rng), 0.1 * u(rng)}));
+      }
+    // the floor 2 um into the lowest chains
+    sim.geometries.push_back(T::plane(1, Vec3{0, 0, -(r - 2e-6)}, Vec3{0, 0, 1}));
+    sim.settings.gravity = Vec3{0, 0, -9.81};
+    sim.settings.dt = 2e-7;
+  };
+  std::vector<std::vector<Vec3>> runs;
+  int contacts = 0;
+  const std::string paths = T::on_each_dispatch([&] {
+    for (const bool linear_unused : {false, true}) {
+      Simulation sim;
+      build(sim, linear_unused);
+      sim.initialize();
+      CHECK(sim.table_view().first_law == !linear_unused);
+      for (int s = 0; s < 60; ++s) {
+        sim.advance(10);
+        contacts = std::max(contacts, static_cast<int>(sim.touching_pairs()));
+      }
+      runs.push_back(motion_state(sim));
+    }
+  });
+  INFO("dispatch paths: " << paths << "; most touching pairs " << contacts);
+  CHECK(contacts > 0);
+  for (std::size_t k = 1; k < runs.size(); ++k) CHECK(T::same_bits(runs[k], runs[0]));
 }
