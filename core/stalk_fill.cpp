@@ -327,6 +327,18 @@ StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t s
   f.direction = unit(dir);
   f.cone_angle = s.number("cone_degrees", 10.0, Range::closed(0.0, 90.0)) * pi / 180.0;
   f.spread = s.number("spread_degrees", 180.0, Range::closed(0.0, 180.0)) * pi / 180.0;
+  if (s.has("heading")) {
+    // the layers' direction: the heading's projection onto the plane of the layers
+    if (f.orientation != StalkFillSpec::Planar) s.fail("heading", "a heading for planar fills only (orientation = \"planar\")");
+    const Vec3 h = s.vec3("heading");
+    const Vec3 in_plane = h - dot(h, f.direction) * f.direction;
+    if (!(norm(in_plane) > 1e-9 * norm(h)))
+      s.fail("heading", "expected a direction in the plane of the layers, not along `direction`");
+    Vec3 pu, pv;
+    frame(f.direction, pu, pv);
+    f.fixed_heading = true;
+    f.heading = std::atan2(dot(in_plane, pv), dot(in_plane, pu));
+  }
   const std::string placement = s.text("placement", f.orientation == StalkFillSpec::Planar ? "layers" : "random",
                                        {"layers", "random"});
   f.layers = placement == "layers";
@@ -395,8 +407,10 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
   const double layer = 2.0 * env_max + f.gap;
   int layer_index = 0;
   const auto layer_level = [&](int k) { return s_lo + 0.5 * f.gap + env_max + k * layer; };
-  // each layer's (or, at random, the fill's) mean direction in the plane
-  double theta0 = 2.0 * pi * U(rng);
+  // each layer's (or, at random, the fill's) mean direction in the plane: the heading, or
+  // drawn
+  const auto draw_heading = [&] { return f.fixed_heading ? f.heading : 2.0 * pi * U(rng); };
+  double theta0 = draw_heading();
 
   struct Placed { StalkPiece piece; StalkPose pose; };
   std::vector<Placed> made;
@@ -464,7 +478,7 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
       // this layer (or the region) takes no more
       if (f.layers && layer_level(layer_index + 1) + env_max + 0.5 * f.gap <= s_hi) {
         ++layer_index;
-        theta0 = 2.0 * pi * U(rng);
+        theta0 = draw_heading();
       } else {
         full = true;
       }

@@ -61,6 +61,10 @@ struct StalkFillSpec {
   /// Planar fills: the stalks' angles within +-spread of a direction drawn for each layer
   /// (rad; pi: at random in the plane).
   double spread = 0;
+  /// Planar fills: the layers' direction in the plane (rad from the plane's first axis),
+  /// the same for every layer, where `heading` is given; else drawn for each layer.
+  bool fixed_heading = false;
+  double heading = 0;
   bool layers = true;               ///< planar fills: in layers (else random insertion)
   double gap = 0;                   ///< least clearance between two stalks (m)
   long attempts = 0;                ///< failed tries in a row after which a layer, or the region, is full

@@ -368,6 +368,31 @@ TEST_CASE("stalk fill: planar layers, their stalks within the spread of the laye
     }
 }
 
+TEST_CASE("stalk fill: a heading gives every layer its direction: a long narrow chamber of whole stalks along it, "
+          "within the spread", "[stalk_fill]") {
+  // 10 stalks of 0.5 m in a 0.6 x 0.06 m box of 3 layers (it takes 11): they fit only along
+  // x, so a layer whose direction were drawn across the box would take none; the heading's
+  // component along `direction` (z) is dropped
+  Built b;
+  build(b, box_fill("count = 10\nspread_degrees = 3\nheading = [1.0, 0.0, 0.5]\n", "[0.6, 0.06, 0.0235]",
+                    "[stalk_fill.length]\nvalue = 0.5\n"));
+  const culm::ParticleStore& P = b.sim.particles;
+  REQUIRE(b.setup.fills[0].stalks == 10);
+  for (Index k = 0; k < P.size(); ++k) {
+    const Vec3 a = culm::math::axis_z(P.q[k]);
+    CHECK(std::fabs(a.z) < 1e-12);
+    CHECK(std::fabs(a.x) >= std::cos(3.0 * kPi / 180) - 1e-12);
+  }
+  // a heading along the layers' normal, or with an isotropic fill, is refused
+  Built c, d;
+  CHECK_THROWS_AS(build(c, box_fill("count = 1\nheading = [0.0, 0.0, 2.0]\n", "[0.6, 0.06, 0.0235]",
+                                    "[stalk_fill.length]\nvalue = 0.5\n")),
+                  culm::DeckError);
+  CHECK_THROWS_AS(build(d, box_fill("count = 1\norientation = \"isotropic\"\nheading = [1.0, 0.0, 0.0]\n",
+                                    "[0.6, 0.6, 0.6]", "[stalk_fill.length]\nvalue = 0.5\n")),
+                  culm::DeckError);
+}
+
 TEST_CASE("stalk fill: the same fill bit for bit at 1 and 2 threads", "[stalk_fill]") {
   Built a, b;
   culm::backend::set_threads(1);
