@@ -44,6 +44,11 @@ add_test(NAME example_mesh_box
      h5ls -r $d/out/result.h5 | grep -q '/series/plunger_servo_position'; h5ls -r $d/out/result.h5 | grep -q '/frames/000002/meshes/box/normal_load'; \
      grep -q 'Name=\"plunger\"' $d/out/result.xdmf; rm -rf $d")
 
+# the bale examples (docs/bales.md 4): culm check sizes each, the full bale from bale-l's
+# recipe, and bale-s runs 3 ms and is plotted
+add_test(NAME examples_bale
+  COMMAND ${CMAKE_COMMAND} -E env OMP_NUM_THREADS=2 bash ${CMAKE_CURRENT_SOURCE_DIR}/bale_examples.sh $<TARGET_FILE:culm>)
+
 # tools/plot_curves.py marks F_B (the smoothed maximum), checked on a curve with a spike
 add_test(NAME tools_plot_curves_marks_F_B
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/plot_check.py ${CMAKE_SOURCE_DIR}/tools/plot_curves.py)

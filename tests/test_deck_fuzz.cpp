@@ -53,6 +53,10 @@ std::vector<Example> examples() {
   std::vector<Example> out;
   for (const auto& e : fs::directory_iterator(fs::path(CULM_SOURCE_DIR) / "examples")) {
     if (e.path().extension() != ".toml") continue;
+    // the larger bale tiers place 1e5 to 1e6 elements at every check (seconds each): bale-s
+    // stands for them (the same keys; tests/CMakeLists.txt checks each of them once)
+    const std::string stem = e.path().stem().string();
+    if (stem.rfind("bale-", 0) == 0 && stem != "bale-s") continue;
     culm::Deck d = culm::Deck::load(e.path().string());
     // a calibrate deck as culm check tells it (calib/cli_commands.cpp)
     const bool cal = d.find("stages") || d.find("target") || d.find("objective") || d.find("twin") || d.find("refine");
