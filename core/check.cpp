@@ -38,6 +38,8 @@ CheckReport check_deck(Deck& deck, long seed) {
     limits::check_run(deck, sim, run_length(bs), bs.physics.velocity_keys);
     duration = bs.rig.settle_time + (bs.rig.gap + bs.rig.stroke) / bs.rig.speed;
   } else if (is_compaction_deck(deck)) {
+    // as below: a stalk fill too large to place is sized (build_compaction counts its mass)
+    ps.fill_build_limit = kCheckFillLimit;
     build_compaction(deck, sim, ps, compaction, seed);
     limits::check_run(deck, sim, run_length(ps), ps.velocity_keys);
     duration = std::min(ps.duration, compaction_length(compaction));
@@ -81,6 +83,10 @@ CheckReport check_deck(Deck& deck, long seed) {
   os << "memory: about " << limits::bytes_text(elements * limits::kBytesPerElement) << " (at most "
      << limits::kBytesPerElement << " bytes per element; this machine has "
      << limits::bytes_text(limits::machine_memory()) << ")\n";
+  // a sized fill's run is refused where its elements need more memory than the machine has
+  if (limits::machine_memory() > 0 && elements * limits::kBytesPerElement > limits::machine_memory())
+    os << "the run needs more memory than this machine has: it would be refused here (a machine of "
+       << limits::bytes_text(elements * limits::kBytesPerElement) << " or more runs it)\n";
   // element classes: material, radius, length
   std::map<std::tuple<int, double, double>, std::pair<Index, Index>> classes;
   for (Index k = 0; k < sim.particles.size(); ++k) {

@@ -147,6 +147,10 @@ void build_compaction(Deck& deck, Simulation& sim, PhysicsSetup& setup, Compacti
     const double z = dot(X.x[k], a);
     if (z > c.face_at && z < c.floor_at) c.mass += X.mass[k];
   }
+  // a fill too large for `culm check` to place (PhysicsSetup::fill_sampled) counts with its
+  // estimated mass in place of its sample's: its region is the chamber's, as the sample's is
+  for (std::size_t f = 0; f < setup.fills.size(); ++f)
+    if (setup.fill_sampled[f]) c.mass += setup.fill_estimates[f].mass - setup.fills[f].mass;
   if (!(c.mass > 0)) deck.fail_at("compaction.plunger", "particles between the plunger's face and the chamber's floor: none lies there");
   const double h0 = c.floor_at - c.face_at, rho0 = c.mass / (c.area * h0);
   if (c.density > 0 && c.density <= rho0) {

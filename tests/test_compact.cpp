@@ -247,3 +247,41 @@ TEST_CASE("output compression = 4 writes frames equal to the uncompressed ones (
   CHECK(listing.output.find("/frames/000000") == std::string::npos);
   CHECK(listing.output.find("/series/kinetic_energy") != std::string::npos);
 }
+
+TEST_CASE("culm check of a compaction whose fill is too large to place (the full 1.2 x 1.2 m bale made from "
+          "examples/bale-l.toml) sizes it from its estimate: the elements at bale-m's placed elements per kg "
+          "(2 %), the chamber's mass the fill's target (1 %)",
+          "[compact][cli]") {
+  ScratchDir dir("compact_full_bale");
+  const std::string base = culm::test::read_file(std::string(CULM_SOURCE_DIR) + "/examples/bale-l.toml");
+  // bale-m placed (2 kg of the same pieces): its elements per kg of fill
+  const auto m2 = run_culm("check " + quote(std::string(CULM_SOURCE_DIR) + "/examples/bale-m.toml") + " --json");
+  REQUIRE(m2.exit_code == 0);
+  const double per_kg = json_number(last_line(m2.output), "elements") / 2.0;
+  // the full bale: 605 kg (1.2 x 1.2 x 2.4 m at 175 kg/m3) in a 1.2 x 1.2 x 8.6 m chamber
+  std::string full = base;
+  const std::vector<std::pair<std::string, std::string>> edits = {
+      {"max = [0.5, 0.5, 0.7]", "max = [1.2, 1.2, 8.6]"}, {"point = [0.5, 0.0, 0.0]", "point = [1.2, 0.0, 0.0]"},
+      {"point = [0.0, 0.5, 0.0]", "point = [0.0, 1.2, 0.0]"}, {"point = [0.0, 0.0, 0.7]", "point = [0.0, 0.0, 8.6]"},
+      {"mass = 10.0 ", "mass = 605.0 "}};
+  for (const auto& e : edits) {
+    const auto at = full.find(e.first);
+    REQUIRE(at != std::string::npos);
+    full.replace(at, e.first.size(), e.second);
+  }
+  const culm::test::fs::path big = dir.path / "full.toml";
+  culm::test::write_file(big, full);
+  const auto r = run_culm("check " + quote(big.string()) + " --json");
+  INFO(r.output);
+  REQUIRE(r.exit_code == 0);
+  CHECK(r.output.find("not placed") != std::string::npos);
+  const std::string j = last_line(r.output);
+  CHECK(json_number(j, "run_elements") == Approx(605.0 * per_kg).epsilon(0.02));
+  CHECK(json_number(j, "elements") < 2e4);   // the sample built
+  const auto m = r.output.find("plunger plunger along");
+  REQUIRE(m != std::string::npos);
+  const auto kg = r.output.find(" kg in 1.44 m2", m);
+  REQUIRE(kg != std::string::npos);
+  const auto from = r.output.rfind(' ', kg - 1) + 1;
+  CHECK(std::stod(r.output.substr(from, kg - from)) == Approx(605.0).epsilon(0.01));
+}
