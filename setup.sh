@@ -24,8 +24,8 @@ case "$mode" in run|test|build) ;; *) echo "setup.sh: mode must be run, test or 
 
 packages=(build-essential cmake git libeigen3-dev libhdf5-dev catch2 libtoml11-dev libcli11-dev
           libboost-math-dev libtrilinos-kokkos-dev libopenmpi-dev openmpi-bin python3-matplotlib python3-h5py)
-# the tests open the output in ParaView's pvpython
-[ "$mode" = test ] && packages+=(paraview python3-paraview xvfb xauth)
+# the tests open the output in ParaView's pvpython and list it with HDF5's h5ls and h5dump
+[ "$mode" = test ] && packages+=(paraview python3-paraview xvfb xauth hdf5-tools)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
