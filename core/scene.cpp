@@ -543,7 +543,7 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
     std::vector<FillEnvelope> placed;
     int index = 0;
     for (Section& s : root.tables("stalk_fill")) {
-      StalkFillSpec spec = read_stalk_fill(s, sim, setup.seed, index++, setup.bond_factor);
+      StalkFillSpec spec = read_stalk_fill(s, sim, setup.seed, index++, setup.bond_factor, deck.file);
       const FillEstimate est = estimate_fill(spec);
       const bool sample = est.elements > setup.fill_build_limit;
       if (sample) {

@@ -3,10 +3,14 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
+#include <filesystem>
+#include <map>
 #include <sstream>
 
 #include "core/limits.hpp"
+#include "core/mesh.hpp"
 #include "kernels/capsule.hpp"
+#include "kernels/triangle.hpp"
 
 namespace culm {
 using namespace math;
@@ -51,12 +55,47 @@ double LengthDistribution::largest() const {
   return m;
 }
 
+bool RegionMesh::inside(Vec3 y) const {
+  // the solid angle of each triangle seen from y (Van Oosterom and Strackee, 1983)
+  double w = 0;
+  for (const kernels::MeshTriangle& T : triangles) {
+    const Vec3 a = T.v[0] - y, b = T.v[1] - y, c = T.v[2] - y;
+    const double la = norm(a), lb = norm(b), lc = norm(c);
+    const double num = dot(a, cross(b, c));
+    const double den = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
+    w += 2.0 * std::atan2(num, den);
+  }
+  return std::fabs(w) > 2.0 * pi;   // |winding number| > 1/2
+}
+
+bool RegionMesh::clear_of(Vec3 P, Vec3 d, double m) const {
+  const Vec3 Q = P + d;
+  const Vec3 slo{std::min(P.x, Q.x) - m, std::min(P.y, Q.y) - m, std::min(P.z, Q.z) - m};
+  const Vec3 shi{std::max(P.x, Q.x) + m, std::max(P.y, Q.y) + m, std::max(P.z, Q.z) + m};
+  for (std::size_t k = 0; k < triangles.size(); ++k) {
+    const Vec3 &tl = tri_lo[k], &th = tri_hi[k];
+    if (th.x < slo.x || tl.x > shi.x || th.y < slo.y || tl.y > shi.y || th.z < slo.z || tl.z > shi.z) continue;
+    if (kernels::segment_triangle_distance(triangles[k], P, d) < m) return false;
+  }
+  return true;
+}
+
 double FillRegion::volume() const {
   if (kind == Box) return (hi.x - lo.x) * (hi.y - lo.y) * (hi.z - lo.z);
+  if (kind == Mesh) return mesh->volume;
   return pi * radius * radius * length;
 }
 
+bool FillRegion::contains_segment(Vec3 a, Vec3 b, double m) const {
+  if (kind != Mesh) return contains(a, m) && contains(b, m);
+  for (int i = 0; i < 3; ++i)
+    if (a[i] < mesh->lo[i] + m || a[i] > mesh->hi[i] - m || b[i] < mesh->lo[i] + m || b[i] > mesh->hi[i] - m)
+      return false;
+  return mesh->clear_of(a, b - a, m) && mesh->inside(a);
+}
+
 bool FillRegion::contains(Vec3 p, double m) const {
+  if (kind == Mesh) return contains_segment(p, p, m);
   if (kind == Box)
     return p.x >= lo.x + m && p.x <= hi.x - m && p.y >= lo.y + m && p.y <= hi.y - m && p.z >= lo.z + m &&
            p.z <= hi.z - m;
@@ -67,6 +106,7 @@ bool FillRegion::contains(Vec3 p, double m) const {
 
 void FillRegion::bounds(Vec3& l, Vec3& h) const {
   if (kind == Box) { l = lo; h = hi; return; }
+  if (kind == Mesh) { l = mesh->lo; h = mesh->hi; return; }
   const double ax[3] = {axis.x, axis.y, axis.z};
   double e[3];
   for (int i = 0; i < 3; ++i)
@@ -76,6 +116,60 @@ void FillRegion::bounds(Vec3& l, Vec3& h) const {
 }
 
 namespace {
+
+/// The region of shape = "mesh": an STL file (relative to the deck's folder), scaled by
+/// `scale` and shifted by `translate`, that must be closed: every edge shared by exactly two
+/// triangles (read_stl welds equal vertices), else the winding number has no inside.
+RegionMesh read_region_mesh(Section& r, const std::string& deck_file) {
+  std::filesystem::path path(r.text("file"));
+  if (path.is_relative()) path = std::filesystem::path(deck_file).parent_path() / path;
+  const double scale = r.number("scale", 1.0, Range::positive());
+  const Vec3 translate = r.vec3("translate", Vec3{});
+  TriangleMesh tm;
+  try {
+    tm = read_stl(path.lexically_normal().string(), r.text("file"), scale, Quat{}, translate);
+  } catch (const DeckError& e) {
+    r.fail("file", e.what());
+  }
+  std::map<std::pair<int, int>, int> edges;
+  for (const auto& t : tm.triangles)
+    for (int a = 0; a < 3; ++a) ++edges[std::minmax(t[a], t[(a + 1) % 3])];
+  for (const auto& [e, n] : edges)
+    if (n != 2) {
+      std::ostringstream os;
+      const auto at = [&](int v) {
+        const Vec3 p = tm.vertices[static_cast<std::size_t>(v)];
+        std::ostringstream o;
+        o << "(" << p.x << ", " << p.y << ", " << p.z << ")";
+        return o.str();
+      };
+      os << "expected a closed mesh (every edge shared by two triangles): the edge from " << at(e.first) << " to "
+         << at(e.second) << " has " << n;
+      r.fail("file", os.str());
+    }
+  RegionMesh M;
+  M.lo = M.hi = tm.vertices[0];
+  for (const Vec3& v : tm.vertices)
+    for (int a = 0; a < 3; ++a) {
+      M.lo[a] = std::min(M.lo[a], v[a]);
+      M.hi[a] = std::max(M.hi[a], v[a]);
+    }
+  for (std::size_t k = 0; k < tm.size(); ++k) {
+    const kernels::MeshTriangle T = tm.kernel_triangle(k);
+    M.triangles.push_back(T);
+    Vec3 lo = T.v[0], hi = T.v[0];
+    for (int v = 1; v < 3; ++v)
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], T.v[v][a]);
+        hi[a] = std::max(hi[a], T.v[v][a]);
+      }
+    M.tri_lo.push_back(lo);
+    M.tri_hi.push_back(hi);
+    M.volume += dot(T.v[0], cross(T.v[1], T.v[2])) / 6.0;   // the divergence theorem
+  }
+  M.volume = std::fabs(M.volume);
+  return M;
+}
 
 LengthDistribution read_distribution(Section& d, double element_length) {
   LengthDistribution L;
@@ -229,7 +323,8 @@ std::string fixed3(double x) {
 
 }  // namespace
 
-StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor) {
+StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor,
+                              const std::string& deck_file) {
   StalkFillSpec f;
   f.key = s.path();
   // a fill of its own seed, from the deck's: fills of one deck differ
@@ -287,8 +382,11 @@ StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t s
   {
     Section r = s.sub("region");
     FillRegion& R = f.region;
-    const std::string shape = r.text("shape", "box", {"box", "cylinder"});
-    if (shape == "box") {
+    const std::string shape = r.text("shape", "box", {"box", "cylinder", "mesh"});
+    if (shape == "mesh") {
+      R.kind = FillRegion::Mesh;
+      R.mesh = std::make_shared<const RegionMesh>(read_region_mesh(r, deck_file));
+    } else if (shape == "box") {
       R.kind = FillRegion::Box;
       R.lo = r.vec3("min");
       R.hi = r.vec3("max");
@@ -455,8 +553,10 @@ FillResult fill_stalks(const Deck& deck, Simulation& sim, const StalkFillSpec& f
         // inside the region with half the gap to its boundary: the ends of each ring's axis
         for (const Chunk& e : env) {
           const double m = e.radius + 0.5 * f.gap;
-          if (!f.region.contains(e.center - e.half_length * e.axis, m) ||
-              !f.region.contains(e.center + e.half_length * e.axis, m)) { ok = false; break; }
+          if (!f.region.contains_segment(e.center - e.half_length * e.axis, e.center + e.half_length * e.axis, m)) {
+            ok = false;
+            break;
+          }
         }
         if (ok)
           for (const Chunk& e : env)

@@ -9,6 +9,7 @@
 /// takes no more. One thread places every stalk from the seed, so that the fill is the same
 /// at any thread count and on every backend.
 #include <cstdint>
+#include <memory>
 #include <random>
 #include <string>
 #include <utility>
@@ -32,16 +33,36 @@ struct LengthDistribution {
   double largest() const;
 };
 
-/// The region a fill goes into: a box [lo, hi], or a cylinder about `axis` through
-/// `center` (the middle of its axis) of `radius` and `length`.
+/// The inside of a closed triangle mesh (an STL file) as a fill's region: its triangles,
+/// the volume they enclose and their bounding box.
+struct RegionMesh {
+  std::vector<kernels::MeshTriangle> triangles;
+  std::vector<Vec3> tri_lo, tri_hi;   ///< each triangle's bounding box
+  double volume = 0;
+  Vec3 lo, hi;
+  /// Whether y lies inside: the winding number of the surface about y (the sum of the
+  /// triangles' solid angles over 4 pi) is +-1 inside and 0 outside, for either orientation.
+  bool inside(Vec3 y) const;
+  /// Whether segment P + s d (s in [0, 1]) keeps at least `margin` from every triangle
+  /// (those whose boxes lie farther are not measured).
+  bool clear_of(Vec3 P, Vec3 d, double margin) const;
+};
+
+/// The region a fill goes into: a box [lo, hi], a cylinder about `axis` through `center`
+/// (the middle of its axis) of `radius` and `length`, or the inside of a closed mesh.
 struct FillRegion {
-  enum Kind { Box, Cylinder } kind = Box;
+  enum Kind { Box, Cylinder, Mesh } kind = Box;
   Vec3 lo, hi;
   Vec3 center, axis{0, 0, 1};
   double radius = 0, length = 0;
+  std::shared_ptr<const RegionMesh> mesh;
   double volume() const;
   /// Whether the point lies inside with `margin` to the boundary.
   bool contains(Vec3 p, double margin) const;
+  /// Whether the segment from a to b lies inside with `margin` to the boundary: both ends,
+  /// for the convex box and cylinder; for a mesh, which need not be convex, one end inside
+  /// and the whole segment at least `margin` from the surface.
+  bool contains_segment(Vec3 a, Vec3 b, double margin) const;
   void bounds(Vec3& lo, Vec3& hi) const;   ///< bounding box
 };
 
@@ -74,7 +95,9 @@ struct StalkFillSpec {
 
 /// Reads one [[stalk_fill]] entry; `bond_factor` is [bonds] contact_radius_factor (a curved
 /// stalk's rings must stay within it of each other).
-StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor);
+/// A mesh region's file is read relative to deck_file's folder.
+StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor,
+                              const std::string& deck_file);
 
 /// What a fill placed.
 struct FillResult {

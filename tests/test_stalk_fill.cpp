@@ -20,6 +20,7 @@
 #include "core/deck.hpp"
 #include "core/scene.hpp"
 #include "core/simulation.hpp"
+#include "mesh_helpers.hpp"
 #include "test_helpers.hpp"
 
 namespace {
@@ -412,6 +413,95 @@ TEST_CASE("stalk fill: the same fill bit for bit at 1 and 2 threads", "[stalk_fi
   for (Index k = 0; k < a.sim.bonds.size(); ++k)
     bonds = bonds && a.sim.bonds.i[k] == b.sim.bonds.i[k] && a.sim.bonds.j[k] == b.sim.bonds.j[k];
   CHECK(bonds);
+}
+
+namespace {
+
+/// A chopped fill of 30 pieces of 50-100 mm into `region` (its [stalk_fill.region] lines).
+std::string chopped_into(const std::string& region) {
+  return "[[stalk_fill]]\ncount = 30\norientation = \"isotropic\"\ngap = 2.0e-4\n[stalk_fill.region]\n" + region +
+         "[stalk_fill.length]\nvalue = 1.0\n[stalk_fill.pieces]\ndistribution = \"uniform\"\nmin = 0.05\nmax = 0.1\n";
+}
+
+/// The mesh's triangles written as a binary STL file (its coordinates exact in float).
+std::string stl_of(const culm::test::ScratchDir& dir, const culm::TriangleMesh& m, const std::string& name) {
+  const culm::test::fs::path path = dir.path / name;
+  culm::test::write_binary_stl(path, culm::test::float_triangles(m));
+  return path.string();
+}
+
+}  // namespace
+
+TEST_CASE("stalk fill: a closed mesh of a box's faces as the region (shape = \"mesh\") gives the box's fill bit for "
+          "bit: the winding number's inside and the distance to the faces are the box's",
+          "[stalk_fill]") {
+  culm::test::ScratchDir dir("fill_mesh_box");
+  // 0.125 m and 0.5 x 0.125 m: exact in the STL's floats
+  const std::string stl = stl_of(dir, culm::test::box_mesh(Vec3{0, 0, 0}, Vec3{0.125, 0.125, 0.125}, 2), "box.stl");
+  Built a, b;
+  build(a, chopped_into("min = [0.0, 0.0, 0.0]\nmax = [0.125, 0.125, 0.125]\n"));
+  build(b, chopped_into("shape = \"mesh\"\nfile = \"" + stl + "\"\n"));
+  REQUIRE(a.setup.fills[0].stalks == 30);
+  CHECK(b.setup.fills[0].stalks == 30);
+  CHECK(b.setup.fills[0].region_volume == Approx(std::pow(0.125, 3)).epsilon(1e-12));
+  const culm::ParticleStore &P = a.sim.particles, &Q = b.sim.particles;
+  REQUIRE(Q.size() == P.size());
+  Index same = 0;
+  for (Index k = 0; k < P.size(); ++k) same += P.x[k].x == Q.x[k].x && P.x[k].y == Q.x[k].y && P.x[k].z == Q.x[k].z;
+  CHECK(same == P.size());
+}
+
+TEST_CASE("stalk fill: a region that is not convex (a closed mesh of two boxes 10 mm apart): every element inside "
+          "one box with the gap's half to its faces, none across the space between, both boxes filled, "
+          "and an open mesh is refused",
+          "[stalk_fill]") {
+  culm::test::ScratchDir dir("fill_mesh_two");
+  const Vec3 lo1{0, 0, 0}, hi1{0.0625, 0.125, 0.125}, lo2{0.0725, 0, 0}, hi2{0.135, 0.125, 0.125};
+  culm::TriangleMesh m1 = culm::test::box_mesh(lo1, hi1, 1), m2 = culm::test::box_mesh(lo2, hi2, 1);
+  std::vector<Vec3> v = m1.vertices;
+  std::vector<std::array<int, 3>> t = m1.triangles;
+  const int shift = static_cast<int>(v.size());
+  v.insert(v.end(), m2.vertices.begin(), m2.vertices.end());
+  for (auto tr : m2.triangles) t.push_back({tr[0] + shift, tr[1] + shift, tr[2] + shift});
+  const std::string stl = stl_of(dir, culm::make_mesh(v, t, "two"), "two.stl");
+  Built b;
+  build(b, chopped_into("shape = \"mesh\"\nfile = \"" + stl + "\"\n"));
+  REQUIRE(b.setup.fills[0].stalks == 30);
+  const double box_volume = 0.0625 * 0.125 * 0.125;
+  // the boxes' corners in float, as the STL holds them
+  CHECK(b.setup.fills[0].region_volume == Approx(box_volume + double(float(0.135) - float(0.0725)) * 0.125 * 0.125));
+  const culm::ParticleStore& P = b.sim.particles;
+  const auto within = [&](Vec3 y, double m, Vec3 lo, Vec3 hi) {
+    return y.x >= lo.x + m && y.x <= hi.x - m && y.y >= lo.y + m && y.y <= hi.y - m && y.z >= lo.z + m &&
+           y.z <= hi.z - m;
+  };
+  const Vec3 lo2f{double(float(0.0725)), 0, 0}, hi2f{double(float(0.135)), 0.125, 0.125};
+  std::set<int> in1, in2;
+  Index outside = 0;
+  for (Index k = 0; k < P.size(); ++k) {
+    const Vec3 a = culm::math::axis_z(P.q[k]);
+    const Vec3 e0 = P.x[k] - P.hl[k] * a, e1 = P.x[k] + P.hl[k] * a;
+    // the element's capsule: its axis's ends with its radius (the ring's envelope holds it)
+    const double m = P.radius[k] - 1e-12;
+    if (within(e0, m, lo1, hi1) && within(e1, m, lo1, hi1)) in1.insert(b.sim.bond_group[k]);
+    else if (within(e0, m, lo2f, hi2f) && within(e1, m, lo2f, hi2f)) in2.insert(b.sim.bond_group[k]);
+    else ++outside;
+  }
+  CHECK(outside == 0);
+  CHECK(!in1.empty());
+  CHECK(!in2.empty());
+  // a stalk lies in one box only
+  for (int g : in1) CHECK(in2.count(g) == 0);
+  // the box without its top: not closed
+  const std::string open = stl_of(dir, culm::test::box_mesh(lo1, hi1, 1, true), "open.stl");
+  Built c;
+  try {
+    build(c, chopped_into("shape = \"mesh\"\nfile = \"" + open + "\"\n"));
+    FAIL("an open mesh was taken as a region");
+  } catch (const culm::DeckError& e) {
+    CHECK(std::string(e.what()).find("expected a closed mesh") != std::string::npos);
+    CHECK(std::string(e.what()).find("region") != std::string::npos);
+  }
 }
 
 TEST_CASE("stalk fill: bad keys and targets out of reach are refused", "[stalk_fill]") {
