@@ -502,4 +502,10 @@ void Section::done() const {
   }
 }
 
+std::string deck_relative(Section& s, const Deck& deck, const std::string& key) {
+  std::filesystem::path path(s.text(key));
+  if (path.is_relative()) path = std::filesystem::path(deck.file).parent_path() / path;
+  return path.lexically_normal().string();
+}
+
 }  // namespace culm

@@ -124,4 +124,7 @@ class Section {
   std::vector<std::string> used_;
 };
 
+/// The file named at `key` of s, relative to the deck's folder where it is a relative path.
+std::string deck_relative(Section& s, const Deck& deck, const std::string& key);
+
 }  // namespace culm

@@ -222,12 +222,6 @@ Vec3 direction(Section& s, const std::string& key, Vec3 def, bool required) {
   return unit(v);
 }
 
-/// A file named at key, relative to the deck's folder.
-std::string deck_relative(Section& s, const Deck& deck, const std::string& key) {
-  std::filesystem::path path(s.text(key));
-  if (path.is_relative()) path = std::filesystem::path(deck.file).parent_path() / path;
-  return path.lexically_normal().string();
-}
 }  // namespace
 
 Geometry read_mesh(Section& s, const Deck& deck, const Simulation& sim) {
@@ -543,7 +537,7 @@ void build_scene(Deck& deck, Simulation& sim, PhysicsSetup& setup) {
     std::vector<FillEnvelope> placed;
     int index = 0;
     for (Section& s : root.tables("stalk_fill")) {
-      StalkFillSpec spec = read_stalk_fill(s, sim, setup.seed, index++, setup.bond_factor, deck.file);
+      StalkFillSpec spec = read_stalk_fill(s, sim, setup.seed, index++, setup.bond_factor, deck);
       const FillEstimate est = estimate_fill(spec);
       const bool sample = est.elements > setup.fill_build_limit;
       if (sample) {

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
-#include <filesystem>
 #include <map>
 #include <sstream>
 
@@ -120,14 +119,13 @@ namespace {
 /// The region of shape = "mesh": an STL file (relative to the deck's folder), scaled by
 /// `scale` and shifted by `translate`, that must be closed: every edge shared by exactly two
 /// triangles (read_stl welds equal vertices), else the winding number has no inside.
-RegionMesh read_region_mesh(Section& r, const std::string& deck_file) {
-  std::filesystem::path path(r.text("file"));
-  if (path.is_relative()) path = std::filesystem::path(deck_file).parent_path() / path;
+RegionMesh read_region_mesh(Section& r, const Deck& deck) {
+  const std::string path = deck_relative(r, deck, "file");
   const double scale = r.number("scale", 1.0, Range::positive());
   const Vec3 translate = r.vec3("translate", Vec3{});
   TriangleMesh tm;
   try {
-    tm = read_stl(path.lexically_normal().string(), r.text("file"), scale, Quat{}, translate);
+    tm = read_stl(path, r.text("file"), scale, Quat{}, translate);
   } catch (const DeckError& e) {
     r.fail("file", e.what());
   }
@@ -324,7 +322,7 @@ std::string fixed3(double x) {
 }  // namespace
 
 StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor,
-                              const std::string& deck_file) {
+                              const Deck& deck) {
   StalkFillSpec f;
   f.key = s.path();
   // a fill of its own seed, from the deck's: fills of one deck differ
@@ -385,7 +383,7 @@ StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t s
     const std::string shape = r.text("shape", "box", {"box", "cylinder", "mesh"});
     if (shape == "mesh") {
       R.kind = FillRegion::Mesh;
-      R.mesh = std::make_shared<const RegionMesh>(read_region_mesh(r, deck_file));
+      R.mesh = std::make_shared<const RegionMesh>(read_region_mesh(r, deck));
     } else if (shape == "box") {
       R.kind = FillRegion::Box;
       R.lo = r.vec3("min");

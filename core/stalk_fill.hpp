@@ -95,9 +95,9 @@ struct StalkFillSpec {
 
 /// Reads one [[stalk_fill]] entry; `bond_factor` is [bonds] contact_radius_factor (a curved
 /// stalk's rings must stay within it of each other).
-/// A mesh region's file is read relative to deck_file's folder.
+/// A mesh region's file is read relative to the deck's folder.
 StalkFillSpec read_stalk_fill(Section& s, const Simulation& sim, std::uint64_t seed, int index, double bond_factor,
-                              const std::string& deck_file);
+                              const Deck& deck);
 
 /// What a fill placed.
 struct FillResult {

@@ -143,8 +143,8 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
     // again rather than shared with the contact path, whose one form for both slowed the
     // tubes (no contacts) to 1.07 of their time (docs/journal/2026-12-23-runs-47-to-51.md, run 50's round)
     const BondGeomT<R> g =
-        closest ? closest_geometry(gather_lanes<W>(p.axis, I), gather_lanes<W>(p.axis, J),
-                                       gather_lanes<W>(p.radius, I), gather_lanes<W>(p.radius, J))
+        closest   ? closest_geometry(gather_lanes<W>(p.axis, I), gather_lanes<W>(p.axis, J),
+                                     gather_lanes<W>(p.radius, I), gather_lanes<W>(p.radius, J))
         : centred ? bond_geometry(xi, V{}, R(0), gather_lanes<W>(p.radius, I), xj, V{}, R(0), gather_lanes<W>(p.radius, J))
                   : bond_geometry(xi, gather_lanes<W>(p.axis, I), si_anchor, gather_lanes<W>(p.radius, I), xj,
                                   gather_lanes<W>(p.axis, J), sj_anchor, gather_lanes<W>(p.radius, J));
@@ -188,7 +188,7 @@ CULM_INLINE void bond_batch(const ParticleView& p, const BondView& b, double dt,
   using Mask = std::remove_cv_t<decltype(live_lanes)>;
   Mask failed = live_lanes & !live_lanes, tension = failed;
   if (!opt.contacts_only) {
-    const BondGeomT<R> g = closest ? closest_geometry(axi, axj, ri, rj)
+    const BondGeomT<R> g = closest     ? closest_geometry(axi, axj, ri, rj)
                            : centred   ? bond_geometry(xi, V{}, R(0), ri, xj, V{}, R(0), rj)
                                        : bond_geometry(xi, axi, si_anchor, ri, xj, axj, sj_anchor, rj);
     BondLoadsT<R> out;

@@ -93,6 +93,14 @@ std::vector<Vec3> motion_state(Simulation& sim) {
   return s;
 }
 
+/// Three materials of the internode's properties (the second and third named b and c), every
+/// pair Hertz-Mindlin.
+void three_materials(Simulation& sim) {
+  T::setup_tables(sim, {T::internode(), T::internode(), T::internode()}, T::coefficients(0.5, 0.3, 0.02));
+  sim.tables.materials[1].name = "b";
+  sim.tables.materials[2].name = "c";
+}
+
 }  // namespace
 
 TEST_CASE("linear law: normal force k_n delta through the contact path, sphere-sphere and sphere-plane (rel 1e-12)",
@@ -192,9 +200,7 @@ TEST_CASE("contact laws per pair: a heap whose pairs take Hertz-Mindlin and the 
           "[linear][lanes]") {
   // three materials: 0-0 and 1-1 Hertz-Mindlin, 0-1 and every pair with 2 linear
   const auto build = [](Simulation& sim, bool mixed) {
-    T::setup_tables(sim, {T::internode(), T::internode(), T::internode()}, T::coefficients(0.5, 0.3, 0.02));
-    sim.tables.materials[1].name = "b";
-    sim.tables.materials[2].name = "c";
+    three_materials(sim);
     if (mixed) {
       PairCoefficients lin = linear(0.6, 0.3, 3e3);
       lin.rolling_friction = 0.02;
@@ -283,9 +289,7 @@ TEST_CASE("the sweep copies of the pair and bond kernels, for the first law alon
   // materials 0 and 1 in the scene, 2 unused; with `linear_unused` the sets of 2 take the
   // linear law, so the table no longer takes the first law alone (TableView::first_law)
   const auto build = [](Simulation& sim, bool linear_unused) {
-    T::setup_tables(sim, {T::internode(), T::internode(), T::internode()}, T::coefficients(0.5, 0.3, 0.02));
-    sim.tables.materials[1].name = "b";
-    sim.tables.materials[2].name = "c";
+    three_materials(sim);
     if (linear_unused)
       for (int a = 0; a < 3; ++a) sim.tables.set_contact(0, a, 2, linear(0.6, 0.3, 3e3));
     BondPairParams bp{1e11, 4e10, 2e6, 2e6, 0.9, true};
