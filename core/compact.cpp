@@ -23,22 +23,17 @@ double plunger_travel(const Simulation& sim, const CompactionSpec& c, double t) 
   return dot(g.displacement(t), c.axis);
 }
 
-/// From time t on the plunger moves at `speed` along the axis (negative: back out).
-void move_plunger(Simulation& sim, const CompactionSpec& c, double t, double speed) {
+/// From time t on the plunger moves at `speed` along the axis (negative: back out). A
+/// mesh's running segment ends at t and a new one begins there; the servo's calls (`servo`,
+/// one a step) replace the servo's own segment instead, so that a mesh keeps its build's
+/// segment, one of the servo and one a phase after it.
+void move_plunger(Simulation& sim, const CompactionSpec& c, double t, double speed, bool servo = false) {
   Geometry& g = sim.geometries[static_cast<std::size_t>(c.plunger_g)];
   if (g.kind != Geometry::Mesh) {
     g.retarget(t, speed * c.axis);
     return;
   }
-  // a mesh: the running segment ends at t, a new one begins there
-  std::vector<MotionSegment>& seg = g.motion.segments;
-  seg.back().end = t;
-  MotionSegment s;
-  s.start = t;
-  s.velocity = speed * c.axis;
-  s.origin = seg.back().origin;
-  seg.push_back(s);
-  g.motion.prepare();
+  g.motion.steer(t, speed * c.axis, servo && g.motion.segments.size() >= 2);
 }
 }  // namespace
 
@@ -68,7 +63,6 @@ void build_compaction(Deck& deck, Simulation& sim, PhysicsSetup& setup, Compacti
     for (const Vec3& v : P.mesh->vertices) c.face_at = std::max(c.face_at, dot(v, c.axis));
   }
   c.servo = s.text("mode", "speed", {"speed", "servo"}) == "servo";
-  if (c.servo && P.kind == Geometry::Mesh) s.fail("mode", "\"speed\" for a mesh plunger (the servo moves a plane plunger)");
   c.speed = s.number("speed", c.speed, Range::positive());
   c.density = s.number("density", c.density, Range::nonnegative());
   c.pressure = s.number("pressure", 0.0, Range::nonnegative());
@@ -291,7 +285,7 @@ CompactResult run_compaction(Deck& deck, const RunOptions& opt) {
   double sum_p = 0;
   std::vector<double> sum_wp(nw, 0.0), sum_wf(nw, 0.0);
   std::int64_t nsum = 0;
-  MeshMotion servo;   // the servo law of the meshes (core/mesh.hpp), on the plane plunger
+  MeshMotion servo;   // the servo law of the meshes (core/mesh.hpp), on the plunger
   servo.servo_spec = ServoSpec{c.axis, c.pressure * c.area, c.speed, c.gain, 0.0, 0.0};
   ServoState sv;
   const auto height = [&](double t) { return c.floor_at - (c.face_at + plunger_travel(sim, c, t)); };
@@ -338,7 +332,7 @@ CompactResult run_compaction(Deck& deck, const RunOptions& opt) {
         move_plunger(sim, c, t, 0.0);
       } else if (c.servo && t >= c.settle_time) {
         servo.servo_step(sv, sim.geometry_force(c.plunger_g), dt);
-        move_plunger(sim, c, t, sv.speed);
+        move_plunger(sim, c, t, sv.speed, true);
       }
     } else if (phase == 2 && t >= t_hold + c.hold_time) {
       if (c.retract_speed > 0) {

@@ -279,6 +279,21 @@ void MeshMotion::prepare() {
   }
 }
 
+void MeshMotion::steer(double t, Vec3 v, bool in_place) {
+  MotionSegment& run = segments.back();
+  run.end = t;
+  // the pose at t, as prepare() carries it to the next segment
+  const double tau = run.end - run.start;
+  const Quat r = from_rotation_vector(tau * run.angular_velocity);
+  MotionSegment s;
+  s.start = t;
+  s.velocity = v;
+  s.origin = run.origin;
+  s.at_start = Pose{normalized(r * run.at_start.q), run.origin + tau * run.velocity + rotate(r, run.at_start.s - run.origin)};
+  if (in_place) run = s;
+  else segments.push_back(s);
+}
+
 Pose MeshMotion::pose(double t, const ServoState& st) const {
   if (servo) return Pose{Quat{}, st.position * servo_spec.axis};
   if (tabled) {

@@ -116,6 +116,12 @@ struct MeshMotion {
   bool moves() const { return !segments.empty() || vibrates || tabled || servo; }
   /// The segments' start poses (after the segments are set).
   void prepare();
+  /// From time t on (t >= the running segment's start), the translation velocity v: the
+  /// running segment ends at t and one with v begins there from the pose reached, appended,
+  /// or with `in_place` in the running segment's place. A controller that sets the speed
+  /// every step (the compaction's servo) keeps one segment in place instead of one a step,
+  /// each call O(1); the path up to t is the same either way.
+  void steer(double t, Vec3 v, bool in_place);
   /// The pose at time t, and the velocity of the world point `at` and the angular velocity
   /// then. A servo's from its state.
   Pose pose(double t, const ServoState& s) const;

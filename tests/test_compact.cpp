@@ -225,6 +225,27 @@ TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments)
   CHECK(json_number(j, "peak_pressure_Pa") > 0);
 }
 
+TEST_CASE("compaction with a mesh plunger under the servo (mode = \"servo\"): it reaches the target pressure "
+          "within the tolerance, holds, and the plate's speed comes from the pressure error",
+          "[compact][cli]") {
+  ScratchDir dir("compact_mesh_servo");
+  const auto out = dir.path / "out";
+  const std::string deck = std::string(CULM_SOURCE_DIR) + "/tests/data/keys/compact-mesh.toml";
+  const auto r = run_culm("compact " + quote(deck) + " --out " + quote(out.string()) +
+                          " --set 'compaction.mode=\"servo\"' --set compaction.pressure=2000 --set compaction.density=0"
+                          " --set compaction.tolerance=0.02 --json --quiet");
+  INFO(r.output);
+  REQUIRE(r.exit_code == 0);
+  const std::string j = last_line(r.output);
+  CHECK(j.find("\"reached\":true") != std::string::npos);
+  // the pressure when the target was reached: the hold's first sample comes after it, so
+  // the peak of the curve is the servo's approach, within the tolerance of 2000 Pa
+  CHECK(json_number(j, "peak_pressure_Pa") == Approx(2000.0).epsilon(0.03));
+  // the plate stopped short of the speed run's 200 kg/m3 (82 kPa): the servo slowed it
+  CHECK(json_number(j, "density_reached") > 60.0);
+  CHECK(json_number(j, "density_reached") < 150.0);
+}
+
 TEST_CASE("output compression = 4 writes frames equal to the uncompressed ones (rtol 0) and deflated, and "
           "frames = false writes the series and no frame",
           "[compact][cli][output]") {

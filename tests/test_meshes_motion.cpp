@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "kernels/walls.hpp"
@@ -344,4 +345,53 @@ TEST_CASE("a sphere resting on a mesh: the triangle under it carries its weight 
   CHECK(total == Approx(mg).epsilon(1e-6));
   CHECK(-f.z == Approx(mg).epsilon(1e-6));
   CHECK(math::norm(t - want) <= 1e-9 * math::norm(want));
+}
+
+TEST_CASE("MeshMotion::steer: appended segments give the poses prepare() gives (bitwise), and a servo's in-place "
+          "steering keeps two segments while the pose follows the sum of v dt (1e-12 of the travel)",
+          "[meshes][motion]") {
+  const Vec3 a = math::unit(Vec3{0.2, -0.1, -1.0});
+  MeshMotion m;
+  MotionSegment first;
+  first.start = 0.01;
+  first.velocity = 0.5 * a;
+  first.origin = Vec3{0.01, 0.02, 0.03};
+  m.segments.push_back(first);
+  m.prepare();
+  // appended: the same segments built by hand and prepared
+  MeshMotion ref = m;
+  const double ts[] = {0.02, 0.035, 0.05};
+  const double vs[] = {0.0, -0.25, 0.1};
+  for (int k = 0; k < 3; ++k) {
+    m.steer(ts[k], vs[k] * a, false);
+    ref.segments.back().end = ts[k];
+    MotionSegment s;
+    s.start = ts[k];
+    s.velocity = vs[k] * a;
+    s.origin = ref.segments.back().origin;
+    ref.segments.push_back(s);
+    ref.prepare();
+  }
+  REQUIRE(m.segments.size() == 4);
+  for (const double t : {0.0, 0.015, 0.02, 0.03, 0.049, 0.06}) {
+    const Pose p = m.pose(t, ServoState{}), q = ref.pose(t, ServoState{});
+    CHECK(std::memcmp(&p.s, &q.s, sizeof p.s) == 0);
+    CHECK(std::memcmp(&p.q, &q.q, sizeof p.q) == 0);
+  }
+  // in place, a new speed every step for 10000 steps
+  MeshMotion s = MeshMotion{};
+  s.segments.push_back(first);
+  s.prepare();
+  const double dt = 1e-6;
+  double t = first.start, travel = 0;
+  s.steer(t, 0.5 * a, false);   // the servo's own segment, then replaced step by step
+  for (int k = 0; k < 10000; ++k) {
+    const double v = 0.3 + 0.2 * std::sin(0.001 * k);
+    s.steer(t, v * a, true);
+    t += dt;
+    travel += v * dt;
+    CHECK(s.segments.size() == 2);
+  }
+  const Pose end = s.pose(t, ServoState{});
+  CHECK(math::norm(end.s - travel * a) <= 1e-12 * travel);
 }
