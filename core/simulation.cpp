@@ -386,6 +386,9 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
       if (taken == steps || stopped) return false;
       const double t = time_ + dt_;
       if (build_forced(walls_moved(t)) || SkinReferences::stretched(fin, skin_)) return false;
+      // the look at the bonds' order is due: the go ends, so that the next call looks at the
+      // step it is due whatever the calls' lengths (the results do not depend on them)
+      if (orders_bonds() && steps_ + 1 >= order_check_at_) return false;
       if (pause_) {
         go_left_ = steps - taken;
         return false;

@@ -98,3 +98,26 @@ TEST_CASE("culm bend of examples/internode.toml and examples/node.toml through t
     CHECK(json_number(j, "F_max_N") < 45);
   }
 }
+
+TEST_CASE("culm bend gives the same F_B bit for bit with output on (frames every 1/24 of the run), off, and "
+          "frames every 10 s: where the protocol's calls of advance() end does not change the physics "
+          "(the look at the bonds' order comes at its own step)",
+          "[bend][cli][determinism]") {
+  ScratchDir dir("bend_output_invariance");
+  const std::string deck = std::string(CULM_SOURCE_DIR) + "/examples/internode.toml";
+  const std::string common = " --json --quiet --threads 1 --set bending.settle_time=1e-3 --set bending.stroke=1e-3";
+  std::vector<std::string> got;
+  for (const std::string set : {"output.enabled=true", "output.enabled=false", "output.interval=10"}) {
+    const auto r = run_culm("bend " + quote(deck) + " --out " + quote((dir.path / "out").string()) + common +
+                            " --set " + set);
+    INFO(set << ": " << r.output);
+    REQUIRE(r.exit_code == 0);
+    // the number as written (17 significant digits: the double itself)
+    const std::string j = last_line(r.output);
+    const auto at = j.find("\"F_max_N\":");
+    REQUIRE(at != std::string::npos);
+    got.push_back(j.substr(at, j.find(',', at) - at));
+  }
+  CHECK(got[0] == got[1]);
+  CHECK(got[0] == got[2]);
+}
