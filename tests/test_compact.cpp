@@ -43,6 +43,19 @@ double deck_mass() {
   const double v = pi * kR * kR * (kL - 2 * kR) + 4.0 / 3.0 * pi * kR * kR * kR;
   return 2 * 3 * 12 * 20 * v * kRho;
 }
+
+/// `culm compact` of tests/data/keys/compact-mesh.toml (a plate STL plunger in a mesh bin)
+/// with the extra arguments; its --json line, after checking that it ran and reached its target.
+std::string compact_mesh(const std::string& scratch, const std::string& extra) {
+  ScratchDir dir(scratch);
+  const std::string deck = std::string(CULM_SOURCE_DIR) + "/tests/data/keys/compact-mesh.toml";
+  const auto r = run_culm("compact " + quote(deck) + " --out " + quote((dir.path / "out").string()) + extra + " --json --quiet");
+  INFO(r.output);
+  REQUIRE(r.exit_code == 0);
+  const std::string j = last_line(r.output);
+  CHECK(j.find("\"reached\":true") != std::string::npos);
+  return j;
+}
 }  // namespace
 
 TEST_CASE("compaction of a small bonded packing: the mass and box from the deck (1e-12), pressure rising "
@@ -208,16 +221,9 @@ TEST_CASE("fit_maxwell and fit_power_law recover the parameters of exact curves 
 }
 
 TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments) in a mesh bin: it reaches the "
-          "density, holds at the height reached, and the plate's frames move",
+          "density (200 kg/m3, within 0.5 %) from the plate's face at its starting height",
           "[compact][cli]") {
-  ScratchDir dir("compact_mesh");
-  const auto out = dir.path / "out";
-  const std::string deck = std::string(CULM_SOURCE_DIR) + "/tests/data/keys/compact-mesh.toml";
-  const auto r = run_culm("compact " + quote(deck) + " --out " + quote(out.string()) + " --json --quiet");
-  INFO(r.output);
-  REQUIRE(r.exit_code == 0);
-  const std::string j = last_line(r.output);
-  CHECK(j.find("\"reached\":true") != std::string::npos);
+  const std::string j = compact_mesh("compact_mesh", "");
   CHECK(json_number(j, "density_reached") >= 200.0);
   CHECK(json_number(j, "density_reached") < 201.0);
   // the plate's face starts at z = 0.09 m above the bin's floor
@@ -228,16 +234,8 @@ TEST_CASE("compaction with a mesh plunger (a plate STL moved by motion segments)
 TEST_CASE("compaction with a mesh plunger under the servo (mode = \"servo\"): it reaches the target pressure "
           "within the tolerance, holds, and the plate's speed comes from the pressure error",
           "[compact][cli]") {
-  ScratchDir dir("compact_mesh_servo");
-  const auto out = dir.path / "out";
-  const std::string deck = std::string(CULM_SOURCE_DIR) + "/tests/data/keys/compact-mesh.toml";
-  const auto r = run_culm("compact " + quote(deck) + " --out " + quote(out.string()) +
-                          " --set 'compaction.mode=\"servo\"' --set compaction.pressure=2000 --set compaction.density=0"
-                          " --set compaction.tolerance=0.02 --json --quiet");
-  INFO(r.output);
-  REQUIRE(r.exit_code == 0);
-  const std::string j = last_line(r.output);
-  CHECK(j.find("\"reached\":true") != std::string::npos);
+  const std::string j = compact_mesh("compact_mesh_servo", " --set 'compaction.mode=\"servo\"' --set compaction.pressure=2000"
+                                                          " --set compaction.density=0 --set compaction.tolerance=0.02");
   // the pressure when the target was reached: the hold's first sample comes after it, so
   // the peak of the curve is the servo's approach, within the tolerance of 2000 Pa
   CHECK(json_number(j, "peak_pressure_Pa") == Approx(2000.0).epsilon(0.03));
