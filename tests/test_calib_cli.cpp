@@ -639,14 +639,14 @@ TEST_CASE("culm calibrate and doe: the example decks are valid", "[calib_cli]") 
   for (const char* ex : {"calibrate-internode.toml", "calibrate-node.toml", "doe-internode.toml", "twin-internode.toml"}) {
     INFO(ex);
     const bool doe = std::string(ex).rfind("doe", 0) == 0;
-    const bool twin = std::string(ex).rfind("twin", 0) == 0;
     const Result r = run_culm(std::string(doe ? "doe " : "calibrate ") + quote((kSource / "examples" / ex).string()) +
                               " --set dry_run=true --json --out " + quote((dir / "out").string()),
                           dir);
     INFO(r.err);
     REQUIRE(r.rc == 0);
     CHECK(json_value(r.json(), "dry_run") == "true");
-    if (!doe) CHECK(json_number(r.json(), "screening_runs") == (twin ? 48 : 16));
+    // the calibrate decks replicate each of the 16 rows over 3 seeds
+    if (!doe) CHECK(json_number(r.json(), "screening_runs") == 48);
     else CHECK(json_number(r.json(), "runs") == 16);
   }
   fs::remove_all(dir);
