@@ -437,10 +437,12 @@ std::string report_markdown(const std::vector<StageReport>& stages, const std::s
       if (std::isfinite(st.curve_rmse)) os << "; its RMSE against the measured mean curve is " << g(st.curve_rmse, 4) << " N";
       os << ".\n\n";
     }
+    // a measured curve is what gives the RMSE; without one the curves plot has the simulated mean only
+    const char* curves_title = std::isfinite(st.curve_rmse) ? "Measured and simulated mean curves" : "Simulated mean curve";
     for (const auto& f : plot_files)
       if (f == "pareto-" + st.name + ".png" || f == "ascent-" + st.name + ".png" || f == "curves-" + st.name + ".png")
-        os << "![" << (f[0] == 'p' ? "Pareto chart of |t|" : f[0] == 'a' ? "Steepest-ascent path" : "Measured and simulated mean curves")
-           << "](" << f << ")\n\n";
+        os << "![" << (f[0] == 'p' ? "Pareto chart of |t|" : f[0] == 'a' ? "Steepest-ascent path" : curves_title) << "](" << f
+           << ")\n\n";
   }
   if (twin) os << twin_markdown(*twin);
   if (plot_files.empty() && !plot_note.empty()) os << "No plots: " << plot_note << ".\n\n";

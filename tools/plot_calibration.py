@@ -124,7 +124,7 @@ def curves(out, stage):
     ax.plot(x, y, color="tab:red", linewidth=1.5, label="simulated mean, chosen point (%s runs)" % sim[0].get("curves", "?"))
     ax.set_xlabel("deflection (mm)")
     ax.set_ylabel("force (N)")
-    ax.set_title("Measured and simulated mean curves, stage %s" % stage)
+    ax.set_title("%s, stage %s" % ("Measured and simulated mean curves" if meas else "Simulated mean curve", stage))
     ax.legend(loc="best", fontsize="small")
     fig.tight_layout()
     path = os.path.join(out, "curves-%s.png" % stage)
