@@ -124,11 +124,10 @@ void analyse(const StageSpec& st, const std::vector<std::string>& names, StageRu
                              "[ascent] factors");
   }
   rep.analysed = true;
-  for (std::size_t j = 0; j < st.factors.size(); ++j)
-    if (rep.effects.decides(rep.effects.factors[j])) {
-      sr.significant.push_back(st.factors[j].symbol);
-      sr.significant_paths.push_back(st.factors[j].path);
-    }
+  for (std::size_t j : significant_factors(rep.effects)) {
+    sr.significant.push_back(st.factors[j].symbol);
+    sr.significant_paths.push_back(st.factors[j].path);
+  }
 }
 
 // The factors of the ascent and the deck it starts from.
@@ -149,10 +148,13 @@ struct AscentPlan {
 // midpoints or overrides.
 AscentPlan plan_ascent(const StageSpec& st, const Deck& start, StageReport& rep) {
   AscentPlan plan;
+  // the factors the deciding error finds significant, as the report lists them (not the
+  // dummies' test where the pure error decides)
+  const std::vector<std::size_t> significant = significant_factors(rep.effects);
   for (std::size_t j = 0; j < st.factors.size(); ++j) {
     const SweepFactor& f = st.factors[j];
     const bool chosen = st.forced.empty()
-                            ? rep.effects.factors[j].significant
+                            ? std::find(significant.begin(), significant.end(), j) != significant.end()
                             : std::find(st.forced.begin(), st.forced.end(), f.symbol) != st.forced.end() ||
                                   std::find(st.forced.begin(), st.forced.end(), f.path) != st.forced.end();
     if (!chosen) continue;

@@ -34,6 +34,13 @@ void check_response(const Design& d, const std::vector<double>& y) {
 
 }  // namespace
 
+std::vector<std::size_t> significant_factors(const EffectAnalysis& a) {
+  std::vector<std::size_t> out;
+  for (std::size_t j = 0; j < a.factors.size(); ++j)
+    if (a.decides(a.factors[j])) out.push_back(j);
+  return out;
+}
+
 double critical_t(double alpha, int df, bool two_sided) {
   if (!(alpha > 0 && alpha < 1)) throw std::invalid_argument("critical_t: alpha must lie in (0, 1)");
   if (df < 1) throw std::invalid_argument("critical_t: df must be >= 1, got " + std::to_string(df));

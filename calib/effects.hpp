@@ -82,6 +82,10 @@ struct EffectAnalysis {
   bool decides(const EffectRow& r) const { return error == ErrorSource::replicates ? r.significant_pure : r.significant; }
 };
 
+/// Indices of the factors significant by the standard error that decides (`a.error`): the
+/// one set that both the report and the steepest ascent use.
+std::vector<std::size_t> significant_factors(const EffectAnalysis& a);
+
 /// Critical value of Student's t: quantile 1 - alpha/2 (two-sided) or 1 - alpha.
 /// \throws std::invalid_argument unless 0 < alpha < 1 and df >= 1.
 double critical_t(double alpha, int df, bool two_sided = true);

@@ -224,6 +224,7 @@ TEST_CASE("Pure error of replicates: S_pure = s / sqrt(n N) exactly, and the row
   CHECK(a.factors[0].t_pure == Approx(2.0 / (std::sqrt(2.0) / 4)).epsilon(1e-12));
   CHECK(a.decides(a.factors[0]));
   CHECK_FALSE(a.decides(a.factors[1]));
+  CHECK(significant_factors(a) == std::vector<std::size_t>{0});
   // the dummies' S is zero here (a linear response): with the pure error deciding it is not
   // needed, with the dummies deciding it is an error
   CHECK(a.standard_error == 0);
@@ -268,4 +269,30 @@ TEST_CASE("Pure error on a PB-16 with seeded noise: real effects found, false po
   const double rate = static_cast<double>(false_pos) / nulls, alpha = 0.05;
   CHECK(std::abs(rate - alpha) < 4 * std::sqrt(alpha * (1 - alpha) / nulls));
   CHECK(static_cast<double>(false_dummy) / nulls > 2 * alpha);
+}
+
+TEST_CASE("significant_factors: the set of the error that decides, where the dummies' test and the pure error differ",
+          "[calib][effects]") {
+  // PB-8, 3 factors + 4 dummies: rows 100 + 2 x_1 + 0.5 x_2 + 3 x_4, an effect of 3 on the
+  // first dummy column as an interaction would put there (S = RMS(3, 0, 0, 0) = 1.5), each
+  // row's two replicates at +-0.1 (s = 0.141, S_pure = s sqrt(8 / 2) / 8 = 0.035). The
+  // dummies' test (df 7, t_crit 2.36) finds neither x_1 (t 1.33) nor x_2 (0.33); the pure
+  // error (df 8) finds both (t 57 and 14).
+  const Design d = plackett_burman(8);
+  std::vector<std::vector<double>> y(8);
+  for (int i = 0; i < 8; ++i) {
+    const double m = 100 + 2.0 * d.x[i][0] + 0.5 * d.x[i][1] + 3.0 * d.x[i][3];
+    y[i] = {m - 0.1, m + 0.1};
+  }
+  EffectOptions o;
+  o.error = ErrorSource::dummies;
+  const auto dum = analyse_effects(d, y, names(3), o);
+  o.error = ErrorSource::replicates;
+  const auto pure = analyse_effects(d, y, names(3), o);
+  REQUIRE(dum.standard_error == Approx(1.5).epsilon(1e-12));  // RMS of the dummy effects 3, 0, 0, 0
+  CHECK(significant_factors(dum).empty());                    // 2 / 1.5 and 0.5 / 1.5 below t_crit
+  CHECK(significant_factors(pure) == std::vector<std::size_t>{0, 1});
+  // the flags of both tests are in every analysis; only the deciding one is the set
+  CHECK(pure.factors[0].significant == dum.factors[0].significant);
+  CHECK(significant_factors(pure) != significant_factors(dum));
 }
