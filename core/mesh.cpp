@@ -267,29 +267,31 @@ kernels::MeshTriangle TriangleMesh::kernel_triangle(std::size_t k) const {
   return T;
 }
 
+namespace {
+/// The pose a segment reaches tau after its start: its start pose turned by tau times its
+/// angular velocity about its origin and moved by tau times its velocity.
+Pose carried(const MotionSegment& s, double tau) {
+  const Quat r = from_rotation_vector(tau * s.angular_velocity);
+  return Pose{normalized(r * s.at_start.q), s.origin + tau * s.velocity + rotate(r, s.at_start.s - s.origin)};
+}
+}  // namespace
+
 void MeshMotion::prepare() {
   Pose p;
   for (MotionSegment& s : segments) {
     s.at_start = p;
-    if (s.end < 1e299) {
-      const double tau = s.end - s.start;
-      const Quat r = from_rotation_vector(tau * s.angular_velocity);
-      p = Pose{normalized(r * p.q), s.origin + tau * s.velocity + rotate(r, p.s - s.origin)};
-    }
+    if (s.end < 1e299) p = carried(s, s.end - s.start);
   }
 }
 
 void MeshMotion::steer(double t, Vec3 v, bool in_place) {
   MotionSegment& run = segments.back();
   run.end = t;
-  // the pose at t, as prepare() carries it to the next segment
-  const double tau = run.end - run.start;
-  const Quat r = from_rotation_vector(tau * run.angular_velocity);
   MotionSegment s;
   s.start = t;
   s.velocity = v;
   s.origin = run.origin;
-  s.at_start = Pose{normalized(r * run.at_start.q), run.origin + tau * run.velocity + rotate(r, run.at_start.s - run.origin)};
+  s.at_start = carried(run, run.end - run.start);  // the pose at t, as prepare() carries it
   if (in_place) run = s;
   else segments.push_back(s);
 }
@@ -316,9 +318,7 @@ Pose MeshMotion::pose(double t, const ServoState& st) const {
   for (std::size_t k = segments.size(); k-- > 0;) {
     const MotionSegment& s = segments[k];
     if (t < s.start) continue;
-    const double tau = std::min(t, s.end) - s.start;
-    const Quat r = from_rotation_vector(tau * s.angular_velocity);
-    p = Pose{normalized(r * s.at_start.q), s.origin + tau * s.velocity + rotate(r, s.at_start.s - s.origin)};
+    p = carried(s, std::min(t, s.end) - s.start);
     break;
   }
   if (vibrates && t >= vibration.start && t <= vibration.end)
