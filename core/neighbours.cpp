@@ -145,7 +145,7 @@ namespace {
 /// (build_load_list), so results do not depend on the slots. Beds of spheres keep the row
 /// order: their kernel compacts the touching pairs of each scan itself (pair_range).
 std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& off, const std::vector<int>& nbr,
-                            bool partition) {
+                            bool partition, Index& touching) {
   const Index n = P.size(), np = static_cast<Index>(nbr.size());
   if (np > static_cast<Index>(std::numeric_limits<int>::max()))
     throw std::length_error("culm: " + std::to_string(np) + " candidate pairs are more than 32-bit slots hold");
@@ -165,6 +165,8 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
       touch[e] = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap > 0;
     }
   }
+  touching = 0;
+  for (Index e = 0; e < np; ++e) touching += touch[e];
   const Index S = kernels::kSensorBlock;
   for (Index b0 = 0; b0 < n; b0 += S) {
     const Index e0 = off[b0], e1 = off[std::min(n, b0 + S)];
@@ -184,7 +186,7 @@ CandidateRows CandidateList::find(const ParticleStore& P, const CellGrid& grid, 
   const Index n = P.size(), np = r.size();
   // each pair's slot in the pair arrays: the rows' order, except that with capsules each
   // sensor block's pairs are stored those that touch now first (pair_slots)
-  r.slot = pair_slots(P, r.off, r.nbr, partition);
+  r.slot = pair_slots(P, r.off, r.nbr, partition, r.touching);
   r.si.resize(static_cast<std::size_t>(np));
   r.sj.resize(static_cast<std::size_t>(np));
   for (Index i = 0; i < n; ++i)
@@ -245,12 +247,14 @@ void CandidateList::assign(const CandidateRows& rows, const std::vector<Vec3>& h
   F_.resize(np); Ti_.resize(np); Tj_.resize(np);
   // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
   touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
+  sparse_ = rows.touching >= 0 && 2 * rows.touching < np;
 }
 
 kernels::PairView CandidateList::view() {
   kernels::PairView c;
   c.n = n_;
   c.capsules = capsules_;
+  c.sparse = sparse_;
   c.i = pi_.span(); c.j = pj_.span(); c.shear = shear_.span();
   c.F = F_.span(); c.Ti = Ti_.span(); c.Tj = Tj_.span(); c.touching = touching_.span();
   c.i.n = c.j.n = c.shear.n = c.F.n = c.Ti.n = c.Tj.n = c.touching.n = n_;

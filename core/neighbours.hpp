@@ -54,6 +54,9 @@ void build_load_list(Index n, const std::vector<Index>& pair_off, const std::vec
 struct CandidateRows {
   std::vector<Index> off;
   std::vector<int> nbr, slot, si, sj;
+  /// The pairs whose bodies touch at the build (capsules: pair_slots finds them; -1: not
+  /// looked at).
+  Index touching = -1;
   Index size() const { return static_cast<Index>(nbr.size()); }
 };
 
@@ -102,6 +105,9 @@ class CandidateList {
   Index slot_of(Index e) const { return slot_.size() > 0 ? static_cast<Index>(slot_[e]) : e; }
   Index n_ = 0;
   bool capsules_ = true;
+  /// Fewer than half the pairs touched at the build (kernels::PairView::sparse). Not kept in
+  /// checkpoints: it changes no value, and a restart finds it again at its first build.
+  bool sparse_ = false;
   Array<int> pi_, pj_;
   Array<Vec3> shear_, F_, Ti_, Tj_;
   Array<unsigned char> touching_;

@@ -29,15 +29,28 @@ struct LoadArrays {
   std::uintptr_t T[4];
   double sign[4];
   bool pairs_only;   ///< no bonds: every entry a pair's, one force array (F[0], not moved back)
+  /// Whether the gather passes over the entries of pairs that are apart (entry_apart), and
+  /// the pairs' touching flags (PairView::touching).
+  bool skip_apart;
+  const unsigned char* touching;
 };
-CULM_INLINE LoadArrays load_arrays(const PairView& c, const BondView& b) {
-  const auto at = [](const auto* p, int kind) {
-    return reinterpret_cast<std::uintptr_t>(p) - static_cast<std::uintptr_t>(kind * kLoadEntryScale);
+/// From how many particles on the gather passes over the pairs that are apart where most
+/// are (PairView::sparse): about 35 MB of state, lists and history, beyond the caches of the
+/// machines culm is measured on, as pair_range prefetches from kPrefetchFrom on. Where the
+/// caches hold the pairs' rows, reading them costs less than the look at the flags; where
+/// most pairs touch, the branch on the flag is mispredicted more often than the rows are
+/// missed (capsules-2e5, 3 in 4 touching: 0.91 of the speed with it).
+constexpr Index kSkipApartFrom = 50000;
+CULM_INLINE LoadArrays load_arrays(const ParticleView& p, const PairView& c, const BondView& b) {
+  const auto at = [](const auto* q, int kind) {
+    return reinterpret_cast<std::uintptr_t>(q) - static_cast<std::uintptr_t>(kind * kLoadEntryScale);
   };
   return {{at(c.F.ptr, 0), at(c.F.ptr, 1), at(b.F.ptr, 2), at(b.F.ptr, 3)},
           {at(c.Ti.ptr, 0), at(c.Tj.ptr, 1), at(b.Ti.ptr, 2), at(b.Tj.ptr, 3)},
           {1.0, -1.0, 1.0, -1.0},
-          b.n == 0};
+          b.n == 0,
+          c.n > 0 && c.sparse && p.n >= kSkipApartFrom,
+          c.touching.ptr};
 }
 /// A load entry's force and torque (their x, y and z) and the force's sign.
 template <bool PairsOnly>
@@ -48,6 +61,17 @@ CULM_INLINE void entry_rows(const LoadArrays& la, LoadEntry entry, const double*
                                                 : la.F[kind] + off);
   t = reinterpret_cast<const double*>(la.T[kind] + off);
   sg = la.sign[kind];
+}
+/// Whether a load entry is a pair's whose pair is apart (touching 0 after this step's pair
+/// pass: its rows hold zero loads, pair_lanes). Most candidates of a packing too large for
+/// the caches are apart (the bale workloads: 3.6 candidates an element, few touching), and
+/// their rows, never written while apart, would be fetched from memory for zeros: 48 bytes in
+/// two arrays an entry where the flag is one byte in an array a twelfth their size, and a
+/// second particle's rows are scattered over the pair arrays (the pairs lie in the order of
+/// their first particles). A pair's entry is 12 m | kind (load_entry: a Vec3's 24 bytes,
+/// halved).
+CULM_INLINE bool entry_apart(const LoadArrays& la, LoadEntry entry) {
+  return (entry & 3u) < kBondFirst && la.touching[(entry >> 2) / 3u] == 0;
 }
 /// The gathered loads of WS particles, component by component (what finish_batch puts in
 /// lanes).
@@ -68,7 +92,7 @@ struct LoadSums {
 /// store of the one before (the bending sample 0.96 of the time with the 8-lane final pass;
 /// at 4 lanes no change beyond the noise). The sums go to lanes h..h + W - 1 of S.
 /// PairsOnly (LoadArrays::pairs_only): every entry a pair's, so its force array is known.
-template <int W, bool PairsOnly = false, int WS>
+template <int W, bool PairsOnly = false, bool SkipApart = false, int WS>
 CULM_INLINE void gather_particles(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc, Vec3 gravity,
                                   Index k0, LoadSums<WS>& S, int h) {
   // the sums in locals (registers once the lane loops are unrolled), not in S: a sum
@@ -107,6 +131,10 @@ CULM_UNROLL_LANES
 CULM_UNROLL_LANES
     for (int l = 0; l < W; ++l) {
       if (q >= n[l]) continue;
+      // a pair that is apart adds +0.0 or -0.0 to the force and +0.0 to the torque: no bit
+      // changes but a sum of -0.0 to +0.0, and the torque's starts from +0.0, the force's
+      // from m g + f_ext, -0.0 only where a component of both is -0.0
+      if (SkipApart && entry_apart(la, e0[l][q])) continue;
       const double *f, *t;
       double sg;
       entry_rows<PairsOnly>(la, e0[l][q], f, t, sg);
@@ -164,7 +192,10 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
 #endif
   static_assert(W % G == 0, "whole groups");
   for (int h = 0; h < W; h += G)
-    if (la.pairs_only) gather_particles<G, true>(p, la, inc, gravity, k0 + h, S, h);
+    if (la.skip_apart) {
+      if (la.pairs_only) gather_particles<G, true, true>(p, la, inc, gravity, k0 + h, S, h);
+      else gather_particles<G, false, true>(p, la, inc, gravity, k0 + h, S, h);
+    } else if (la.pairs_only) gather_particles<G, true>(p, la, inc, gravity, k0 + h, S, h);
     else gather_particles<G>(p, la, inc, gravity, k0 + h, S, h);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
@@ -260,7 +291,7 @@ CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
   const Index iend = math::min((blk + 1) * kSensorBlock, p.n);
   Index worst = 0;
   Index k = blk * kSensorBlock;
-  const LoadArrays la = load_arrays(a.c, a.b);
+  const LoadArrays la = load_arrays(p, a.c, a.b);
   finish_batches<Laws, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk, worst, m);
   if (worst > 0) {
     a.bad(blk) = worst;

@@ -34,6 +34,9 @@ struct PairView {
   Span<Vec3> F, Ti, Tj;   ///< force on i, torque on i, torque on j
   Span<unsigned char> touching;   ///< 1: in contact at the last step (all 1 after a build); 0: loads are zero
   bool capsules = true;           ///< false: every particle is a sphere (hl = 0)
+  /// Fewer than half the pairs touched at the last build: the gather looks at the flags
+  /// before it reads their loads (kernels/finish.hpp, entry_apart).
+  bool sparse = false;
 };
 
 /// What a particle's load entry is: its pair as first or second, its bond as first or

@@ -345,7 +345,8 @@ template <int W, bool PairsOnly = false>
 static void gather_into(const kernels::ParticleView& p, const kernels::LoadArrays& la, const kernels::IncidenceView& inc,
                         Vec3 g, Index k0, Vec3* F, Vec3* T) {
   kernels::LoadSums<W> S;
-  kernels::gather_particles<W, PairsOnly>(p, la, inc, g, k0, S, 0);
+  if (la.skip_apart) kernels::gather_particles<W, PairsOnly, true>(p, la, inc, g, k0, S, 0);
+  else kernels::gather_particles<W, PairsOnly>(p, la, inc, g, k0, S, 0);
   for (int l = 0; l < W; ++l) {
     F[l] = Vec3{S.fx[l], S.fy[l], S.fz[l]};
     T[l] = Vec3{S.tx[l], S.ty[l], S.tz[l]};
@@ -418,7 +419,7 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     Vec3 Fw, Tw;
     written_out(k, true, Fw, Tw);
     Vec3 Fg, Tg;
-    gather_into<1>(pv, kernels::load_arrays(c, b), inc, g, k, &Fg, &Tg);
+    gather_into<1>(pv, kernels::load_arrays(pv, c, b), inc, g, k, &Fg, &Tg);
     INFO("particle " << k);
     CHECK(std::memcmp(&Fg, &Fw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Tg, &Tw, sizeof(Vec3)) == 0);
@@ -430,9 +431,9 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     kernels::IncidenceView v = inc;
     v.off = {const_cast<Index*>(uneven.data()), n + 1};
     Vec3 F1[4], T1[4], F4[4], T4[4], F2[2], T2[2];
-    for (Index k = 0; k < n; ++k) gather_into<1>(pv, kernels::load_arrays(c, b), v, g, k, &F1[k], &T1[k]);
-    gather_into<4>(pv, kernels::load_arrays(c, b), v, g, 0, F4, T4);
-    gather_into<2>(pv, kernels::load_arrays(c, b), v, g, 1, F2, T2);
+    for (Index k = 0; k < n; ++k) gather_into<1>(pv, kernels::load_arrays(pv, c, b), v, g, k, &F1[k], &T1[k]);
+    gather_into<4>(pv, kernels::load_arrays(pv, c, b), v, g, 0, F4, T4);
+    gather_into<2>(pv, kernels::load_arrays(pv, c, b), v, g, 1, F2, T2);
     CHECK(std::memcmp(F4, F1, sizeof(F1)) == 0);
     CHECK(std::memcmp(T4, T1, sizeof(T1)) == 0);
     CHECK(std::memcmp(F2, F1 + 1, sizeof(F2)) == 0);
@@ -447,9 +448,9 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
   incp.off = {offp.data(), n + 1};
   incp.load = {loadp.data(), static_cast<Index>(loadp.size())};
   kernels::BondView none;
-  const kernels::LoadArrays lp = kernels::load_arrays(c, none);
+  const kernels::LoadArrays lp = kernels::load_arrays(pv, c, none);
   CHECK(lp.pairs_only);
-  CHECK_FALSE(kernels::load_arrays(c, b).pairs_only);
+  CHECK_FALSE(kernels::load_arrays(pv, c, b).pairs_only);
   Vec3 Fp[4], Tp[4], Fq[4], Tq[4];
   gather_into<4, true>(pv, lp, incp, g, 0, Fp, Tp);
   gather_into<4, false>(pv, lp, incp, g, 0, Fq, Tq);
@@ -461,6 +462,49 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     CHECK(std::memcmp(&Tp[k], &Tw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Fq[k], &Fw, sizeof(Vec3)) == 0);
     CHECK(std::memcmp(&Tq[k], &Tw, sizeof(Vec3)) == 0);
+  }
+  // pairs apart (touching 0 after the pair pass) hold zero loads: the gather that passes
+  // over their entries (LoadArrays::skip_apart, from kSkipApartFrom particles on where most
+  // pairs were apart at the build) gives the sums of the one that reads them, bit for bit,
+  // one particle at a time and four at once; with rows that are not zero it leaves exactly
+  // those pairs out, so it does pass over them
+  std::vector<unsigned char> touching{1, 0, 1, 0};
+  c.touching = {touching.data(), 4};
+  CHECK_FALSE(kernels::load_arrays(pv, c, b).skip_apart);   // not sparse, and 4 particles
+  c.sparse = true;
+  CHECK_FALSE(kernels::load_arrays(pv, c, b).skip_apart);   // 4 < kSkipApartFrom particles
+  std::vector<Vec3> zF = pF, zTi = pTi, zTj = pTj;
+  for (Index e : {1, 3}) zF[e] = zTi[e] = zTj[e] = Vec3{0, 0, 0};
+  kernels::PairView z = c;
+  z.F = {zF.data(), 4}; z.Ti = {zTi.data(), 4}; z.Tj = {zTj.data(), 4};
+  for (const bool bonds : {true, false}) {
+    const kernels::BondView& bv = bonds ? b : none;
+    const kernels::IncidenceView& iv = bonds ? inc : incp;
+    kernels::LoadArrays read = kernels::load_arrays(pv, z, bv), skip = read, skip_rows = kernels::load_arrays(pv, c, bv);
+    skip.skip_apart = skip_rows.skip_apart = true;
+    Vec3 Fr[4], Tr[4], Fs[4], Ts[4], Fn[4], Tn[4];
+    for (Index k = 0; k < n; ++k) {
+      gather_into<1>(pv, read, iv, g, k, &Fr[k], &Tr[k]);
+      gather_into<1>(pv, skip_rows, iv, g, k, &Fn[k], &Tn[k]);
+    }
+    gather_into<4>(pv, skip, iv, g, 0, Fs, Ts);
+    CHECK(std::memcmp(Fs, Fr, sizeof(Fr)) == 0);
+    CHECK(std::memcmp(Ts, Tr, sizeof(Tr)) == 0);
+    for (Index k = 0; k < n; ++k) {
+      Vec3 Fw = P.mass[k] * g + P.fext[k], Tw{0, 0, 0};
+      for (Index e : {0, 2}) {
+        if (pair_i[e] == k) { Fw += pF[e]; Tw += pTi[e]; }
+      }
+      for (Index e : {0, 2})
+        if (pair_j[e] == k) { Fw -= pF[e]; Tw += pTj[e]; }
+      for (Index m = 0; bonds && m < 2; ++m) {
+        if (bond_i[m] == k) { Fw += bF[m]; Tw += bTi[m]; }
+        if (bond_j[m] == k) { Fw -= bF[m]; Tw += bTj[m]; }
+      }
+      INFO("particle " << k << (bonds ? ", with bonds" : ", pairs only") << ": the rows of the pairs apart not read");
+      CHECK(std::memcmp(&Fn[k], &Fw, sizeof(Vec3)) == 0);
+      CHECK(std::memcmp(&Tn[k], &Tw, sizeof(Vec3)) == 0);
+    }
   }
 }
 
