@@ -174,7 +174,7 @@ enum class Finish {
 /// (pairs, bonds) and geometry contacts, in its own order, then the kicks and starts in
 /// lanes. worst: 1 + the largest index whose state is not finite or too fast; m: the
 /// largest squared displacement of the fused start.
-template <class Laws, int W>
+template <class Laws, int W, bool SkipApart = false>
 CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc,
                               const GeomView& gv, const TableView& tab, Vec3 gravity,
                               double dt, Scheme scheme, double vmax2, Finish mode, Span<Vec3> tip_ref, Index k0,
@@ -192,11 +192,8 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
 #endif
   static_assert(W % G == 0, "whole groups");
   for (int h = 0; h < W; h += G)
-    if (la.skip_apart) {
-      if (la.pairs_only) gather_particles<G, true, true>(p, la, inc, gravity, k0 + h, S, h);
-      else gather_particles<G, false, true>(p, la, inc, gravity, k0 + h, S, h);
-    } else if (la.pairs_only) gather_particles<G, true>(p, la, inc, gravity, k0 + h, S, h);
-    else gather_particles<G>(p, la, inc, gravity, k0 + h, S, h);
+    if (la.pairs_only) gather_particles<G, true, SkipApart>(p, la, inc, gravity, k0 + h, S, h);
+    else gather_particles<G, false, SkipApart>(p, la, inc, gravity, k0 + h, S, h);
   for (int l = 0; l < W; ++l) {
     const Index k = k0 + l;
     if (gv.off(k + 1) > gv.off(k)) {
@@ -257,7 +254,7 @@ struct FinishArgs {
 /// any width): a short last block's remainder in one batch of 4 instead of 4 one by one,
 /// whose rotations are chains as long as a batch's (the bending sample's 132 capsules end
 /// with 4).
-template <class Laws, int W>
+template <class Laws, int W, bool SkipApart>
 CULM_INLINE void finish_batches(const ParticleView& p, const LoadArrays& la, const IncidenceView& inc,
                                 const GeomView& gv, const TableView& tab, Vec3 gravity, double dt, Scheme scheme,
                                 double vmax2, Finish mode, Span<Vec3> tip_ref, Index& k, Index iend, Index blk,
@@ -265,10 +262,10 @@ CULM_INLINE void finish_batches(const ParticleView& p, const LoadArrays& la, con
   // the largest displacement lane by lane, taken across the lanes once
   math::Real<W> mw(0.0);
   for (; k + W <= iend; k += W)
-    finish_batch<Laws, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, mw);
+    finish_batch<Laws, W, SkipApart>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, blk, worst, mw);
   for (int l = 0; l < W; ++l) m = math::lane(mw, l) > m ? math::lane(mw, l) : m;
   if constexpr (W > 1)
-    if (k < iend) finish_batches<Laws, W / 2>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk,
+    if (k < iend) finish_batches<Laws, W / 2, SkipApart>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk,
                                              worst, m);
 }
 
@@ -292,7 +289,9 @@ CULM_INLINE void finish_block(const FinishArgs& a, Index blk, double& m) {
   Index worst = 0;
   Index k = blk * kSensorBlock;
   const LoadArrays la = load_arrays(p, a.c, a.b);
-  finish_batches<Laws, W>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk, worst, m);
+  // a copy of the pass for each: the look at the flags is decided once a block, not a batch
+  if (la.skip_apart) finish_batches<Laws, W, true>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk, worst, m);
+  else finish_batches<Laws, W, false>(p, la, inc, gv, tab, gravity, dt, scheme, vmax2, mode, tip_ref, k, iend, blk, worst, m);
   if (worst > 0) {
     a.bad(blk) = worst;
     m = std::numeric_limits<double>::infinity();
