@@ -250,10 +250,14 @@ using Chunk = FillEnvelope;
 class ChunkGrid {
  public:
   ChunkGrid(Vec3 lo, Vec3 hi, double cell) {
-    double volume = 1;
-    for (int i = 0; i < 3; ++i) volume *= std::max(cell, comp(hi, i) - comp(lo, i));
-    // at most about 8e6 cells: a region much larger than its stalks takes wider cells
-    cell = std::max(cell, std::cbrt(volume / 8e6));
+    // at most 8e6 cells: a region much larger than its stalks takes wider cells (doubled
+    // until they fit, so that a region long in one direction only is capped too)
+    const auto cells = [&](double c) {
+      double count = 1;
+      for (int i = 0; i < 3; ++i) count *= std::max(1.0, std::ceil((comp(hi, i) - comp(lo, i)) / c));
+      return count;
+    };
+    while (cells(cell) > 8e6 && std::isfinite(cell)) cell *= 2;
     cell_ = cell;
     lo_ = lo;
     for (int i = 0; i < 3; ++i) n_[i] = std::max<long>(1, static_cast<long>(std::ceil((comp(hi, i) - comp(lo, i)) / cell)));

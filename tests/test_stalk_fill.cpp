@@ -504,6 +504,17 @@ TEST_CASE("stalk fill: a region that is not convex (a closed mesh of two boxes 1
   }
 }
 
+TEST_CASE("stalk fill: a region far longer in one direction than in the others places its stalks (the placement "
+          "grid's cells are capped by their count, not by the region's volume alone)",
+          "[stalk_fill]") {
+  // 1e19 x 0.15 x 0.15 m: a cube root of the volume over 8e6 gave cells of 3.6 km, and
+  // 2.8e15 of them along x (a bad_alloc the deck fuzzer found)
+  Built b;
+  build(b, chopped_into("min = [0.0, 0.0, 0.0]\nmax = [1.0e19, 0.15, 0.15]\n"));
+  REQUIRE(b.setup.fills.size() == 1);
+  CHECK(b.setup.fills[0].stalks == 30);
+}
+
 TEST_CASE("stalk fill: bad keys and targets out of reach are refused", "[stalk_fill]") {
   const auto refused = [](const std::string& fill, const std::string& words) {
     Built b;
