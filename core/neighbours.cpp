@@ -89,14 +89,16 @@ void find_candidates(const ParticleStore& P, const CellGrid& grid, double extra,
     }
     if (nn == 0) return;
     const kernels::Segment si = kernels::capsule_segment(xi, kernels::particle_axis(P.q[i]), P.hl[i]);
+    // the exclusions first: a bonded stalk's bounding spheres pass its bonded neighbours,
+    // which a look at i's few bonds passes over without their segments' distance
     for (std::size_t q = 0; q < nn; ++q) {
       const int j = near[q];
+      if (excluded.has(i, j)) continue;
       if (P.hl[i] > 0 || P.hl[j] > 0) {
         const kernels::Segment sj = kernels::capsule_segment(P.x[j], kernels::particle_axis(P.q[j]), P.hl[j]);
         const kernels::ContactGeom g = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]);
         if (-g.overlap >= extra) continue;
       }
-      if (excluded.has(i, j)) continue;
       emit(j);
     }
   };
