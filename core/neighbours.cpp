@@ -147,7 +147,7 @@ namespace {
 /// (build_load_list), so results do not depend on the slots. Beds of spheres keep the row
 /// order: their kernel compacts the touching pairs of each scan itself (pair_range).
 std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& off, const std::vector<int>& nbr,
-                            bool partition, Index& touching) {
+                            bool partition, Index& touching, std::vector<float>& gap) {
   const Index n = P.size(), np = static_cast<Index>(nbr.size());
   if (np > static_cast<Index>(std::numeric_limits<int>::max()))
     throw std::length_error("culm: " + std::to_string(np) + " candidate pairs are more than 32-bit slots hold");
@@ -157,6 +157,7 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
     return slot;
   }
   std::vector<unsigned char> touch(static_cast<std::size_t>(np));
+  std::vector<float> gap_e(static_cast<std::size_t>(np));
   const auto segment = [&](Index k) { return kernels::capsule_segment(P.x[k], kernels::particle_axis(P.q[k]), P.hl[k]); };
   for (Index i = 0; i < n; ++i) {
     if (off[i] == off[i + 1]) continue;
@@ -164,7 +165,14 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
     for (Index e = off[i]; e < off[i + 1]; ++e) {
       const int j = nbr[e];
       const kernels::Segment sj = segment(j);
-      touch[e] = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap > 0;
+      const double overlap = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap;
+      touch[e] = overlap > 0;
+      // the gap less 1e-9 of the radii (the pair kernel's own distance of the same points
+      // differs from this one in its last bits), rounded down to a float
+      const double g = -overlap - 1e-9 * (P.radius[i] + P.radius[j]);
+      float gf = static_cast<float>(g);
+      if (static_cast<double>(gf) > g) gf = std::nextafter(gf, -std::numeric_limits<float>::infinity());
+      gap_e[e] = gf;
     }
   }
   touching = 0;
@@ -177,6 +185,8 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
       for (Index e = e0; e < e1; ++e)
         if (touch[e] == part) slot[e] = static_cast<int>(next++);
   }
+  gap.resize(static_cast<std::size_t>(np));
+  for (Index e = 0; e < np; ++e) gap[slot[e]] = gap_e[e];
   return slot;
 }
 }  // namespace
@@ -188,7 +198,7 @@ CandidateRows CandidateList::find(const ParticleStore& P, const CellGrid& grid, 
   const Index n = P.size(), np = r.size();
   // each pair's slot in the pair arrays: the rows' order, except that with capsules each
   // sensor block's pairs are stored those that touch now first (pair_slots)
-  r.slot = pair_slots(P, r.off, r.nbr, partition, r.touching);
+  r.slot = pair_slots(P, r.off, r.nbr, partition, r.touching, r.gap);
   r.si.resize(static_cast<std::size_t>(np));
   r.sj.resize(static_cast<std::size_t>(np));
   for (Index i = 0; i < n; ++i)
@@ -250,6 +260,7 @@ void CandidateList::assign(const CandidateRows& rows, const std::vector<Vec3>& h
   // 1 = "this pair's buffers may hold loads": the first step after a build writes them all
   touching_.assign(std::vector<unsigned char>(static_cast<std::size_t>(np), 1));
   sparse_ = rows.touching >= 0 && 2 * rows.touching < np;
+  gap_.assign(rows.gap);
 }
 
 kernels::PairView CandidateList::view() {
@@ -257,6 +268,8 @@ kernels::PairView CandidateList::view() {
   c.n = n_;
   c.capsules = capsules_;
   c.sparse = sparse_;
+  c.gap = gap_.span();
+  c.gap.n = gap_.size() == n_ ? n_ : 0;
   c.i = pi_.span(); c.j = pj_.span(); c.shear = shear_.span();
   c.F = F_.span(); c.Ti = Ti_.span(); c.Tj = Tj_.span(); c.touching = touching_.span();
   c.i.n = c.j.n = c.shear.n = c.F.n = c.Ti.n = c.Tj.n = c.touching.n = n_;
@@ -359,6 +372,7 @@ void SkinReferences::reset(const ParticleStore& P) {
     tips[n + k] = P.x[k] + a;
   }
   x_ref_.assign(tips);
+  moved_.assign(std::vector<double>(static_cast<std::size_t>(n), 0.0));
   shift_ = Vec3{};
 }
 

@@ -57,6 +57,9 @@ struct CandidateRows {
   /// The pairs whose bodies touch at the build (capsules: pair_slots finds them; -1: not
   /// looked at).
   Index touching = -1;
+  /// Each slot's surface gap at the build, less a margin, rounded down (kernels::PairView::gap;
+  /// capsules only, else empty).
+  std::vector<float> gap;
   Index size() const { return static_cast<Index>(nbr.size()); }
 };
 
@@ -94,10 +97,13 @@ class CandidateList {
   /// Every member a checkpoint holds, as f(name, member) (core/checkpoint.cpp): the slots'
   /// order, history and load buffers change later steps' bits, so they are kept, not found
   /// again.
+  /// The build's gaps are not kept, and dropped here: they change no value, and a
+  /// restored list has none until its first build (PairView::gap empty: no batch passed over).
   template <class V> void visit_state(V&& visit) {
     visit("n", n_); visit("capsules", capsules_); visit("i", pi_); visit("j", pj_); visit("shear", shear_);
     visit("F", F_); visit("Ti", Ti_); visit("Tj", Tj_); visit("touching", touching_); visit("off", off_);
     visit("slot", slot_);
+    gap_.assign(std::vector<float>{});
   }
 
  private:
@@ -108,6 +114,7 @@ class CandidateList {
   /// Fewer than half the pairs touched at the build (kernels::PairView::sparse). Not kept in
   /// checkpoints: it changes no value, and a restart finds it again at its first build.
   bool sparse_ = false;
+  Array<float> gap_;
   Array<int> pi_, pj_;
   Array<Vec3> shear_, F_, Ti_, Tj_;
   Array<unsigned char> touching_;
@@ -146,12 +153,16 @@ class SkinReferences {
   /// The references' total shift since the last build.
   const Vec3& shifted() const { return shift_; }
   backend::Span<Vec3> span() { return x_ref_.span(); }
-  std::size_t bytes() const { return x_ref_.bytes(); }
+  /// Each particle's displacement from its references (kernels::ParticleView::moved): zero
+  /// at a build, written by every start.
+  backend::Span<double> moved() { return moved_.span(); }
+  std::size_t bytes() const { return x_ref_.bytes() + moved_.bytes(); }
   /// Every member a checkpoint holds, as f(name, member) (core/checkpoint.cpp).
   template <class V> void visit_state(V&& visit) { visit("x", x_ref_); visit("shift", shift_); }
 
  private:
   Array<Vec3> x_ref_;
+  Array<double> moved_;
   Vec3 shift_;
 };
 

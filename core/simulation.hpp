@@ -91,6 +91,15 @@ class Simulation {
   /// The sweep's stretches: 0, one a thread (the tests ask for others; the results are the
   /// same whatever the count).
   int sweep_stretches = 0;
+  /// From how many particles on, where fewer than half the candidate pairs touched at the
+  /// last build, the steps pass over what a large sparse packing's pairs that are apart
+  /// need not do: the gather skips their zero loads (kernels::entry_apart), and the pair
+  /// kernel their batches that the build's gaps and the particles' displacements since show
+  /// apart (kernels::batch_apart; the starts keep the displacements, ParticleView::moved).
+  /// A look an entry, a store a particle and a look a batch, which pay where the pair
+  /// arrays are beyond the caches (about 35 MB at 700 bytes an element). The results are
+  /// the same either way (the tests ask for 0 and compare). Set before the first step.
+  Index pair_bound_from = 50000;
   /// Whether a step whose particles moved a half skin since the last neighbour build may
   /// move the build's reference points by the particles' common displacement instead of
   /// building again (shift_references; the lists and the results are the same either way,

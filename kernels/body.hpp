@@ -173,6 +173,16 @@ CULM_INLINE auto check_lanes(const BodyLanes<W>& s, const math::Real<W>& v2, dou
   return ok;
 }
 
+/// The particles' displacements from their references (ParticleView::moved, where kept), from
+/// start_lanes' squares.
+template <int W>
+CULM_INLINE void store_moved(const ParticleView& p, Index k0, const math::Real<W>& d2) {
+  using namespace math;
+  if (p.moved.n == 0) return;
+  const Real<W> d = sqrt(d2);
+  for (int l = 0; l < W; ++l) p.moved(k0 + l) = math::lane(d, l);
+}
+
 /// Step 1 for particles k0..k0 + W - 1 with the loads of the last step (p.f, p.t); m: the
 /// largest squared displacement so far.
 template <int W>
@@ -181,6 +191,7 @@ CULM_INLINE void start_batch(const ParticleView& p, Span<Vec3> tip_ref, double d
   BodyLanes<W> s = load_body<W>(p, k0);
   const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, load_lanes<W>(p.f, k0), load_lanes<W>(p.t, k0));
   store_body<W>(p, k0, s, true);
+  store_moved<W>(p, k0, d2);
   for (int l = 0; l < W; ++l) m = math::lane(d2, l) > m ? math::lane(d2, l) : m;
 }
 /// Step 1 over all particles with the loads of the last step, W at a time (the last n % W

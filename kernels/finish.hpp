@@ -34,13 +34,13 @@ struct LoadArrays {
   bool skip_apart;
   const unsigned char* touching;
 };
-/// From how many particles on the gather passes over the pairs that are apart where most
-/// are (PairView::sparse): about 35 MB of state, lists and history, beyond the caches of the
-/// machines culm is measured on, as pair_range prefetches from kPrefetchFrom on. Where the
-/// caches hold the pairs' rows, reading them costs less than the look at the flags; where
-/// most pairs touch, the branch on the flag is mispredicted more often than the rows are
-/// missed (capsules-2e5, 3 in 4 touching: 0.91 of the speed with it).
-constexpr Index kSkipApartFrom = 50000;
+/// The gather passes over the pairs that are apart where most were at the last build
+/// (PairView::sparse) and the store is large, which the core says by keeping the particles'
+/// displacements (ParticleView::moved, from Simulation::pair_bound_from particles on): where
+/// the caches hold the pairs' rows, reading them costs less than the look at the flags
+/// (capsules-2e4: 0.8 of the speed); where most pairs touch, the branch on the flag is
+/// mispredicted more often than the rows are missed (capsules-2e5, 3 in 4 touching: 0.91).
+/// The same blocks keep the displacements at their fused starts, for the pair kernel's bound.
 CULM_INLINE LoadArrays load_arrays(const ParticleView& p, const PairView& c, const BondView& b) {
   const auto at = [](const auto* q, int kind) {
     return reinterpret_cast<std::uintptr_t>(q) - static_cast<std::uintptr_t>(kind * kLoadEntryScale);
@@ -49,7 +49,7 @@ CULM_INLINE LoadArrays load_arrays(const ParticleView& p, const PairView& c, con
           {at(c.Ti.ptr, 0), at(c.Tj.ptr, 1), at(b.Ti.ptr, 2), at(b.Tj.ptr, 3)},
           {1.0, -1.0, 1.0, -1.0},
           b.n == 0,
-          c.n > 0 && c.sparse && p.n >= kSkipApartFrom,
+          c.n > 0 && c.sparse && p.moved.n == p.n && p.n > 0,
           c.touching.ptr};
 }
 /// A load entry's force and torque (their x, y and z) and the force's sign.
@@ -222,6 +222,7 @@ CULM_INLINE void finish_batch(const ParticleView& p, const LoadArrays& la, const
   const Real<W> v2 = norm2(s.v);
   if (mode == Finish::KickStart) {
     const auto d2 = start_lanes<W>(s, tip_ref, p.n, k0, dt, scheme, F, T);
+    if constexpr (SkipApart) store_moved<W>(p, k0, d2);
     m = select(d2 > m, d2, m);   // each lane's largest so far (a NaN is passed over, as by the block's)
   }
   const auto ok = check_lanes<W>(s, v2, vmax2);

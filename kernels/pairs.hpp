@@ -174,6 +174,22 @@ CULM_INLINE void prefetch_pairs(const ParticleView& p, const PairView& c, Index 
   (void)p; (void)c; (void)m;
 #endif
 }
+/// Whether the W pairs of a whole batch were apart at the last step and are apart now by the
+/// bound of PairView::gap: each one's gap at the build exceeds both particles' displacements
+/// since (ParticleView::moved). Such a batch's pair_lanes would compute touch = 0 and store
+/// nothing (no pair was touching to be cleared), so passing over it changes no value.
+template <int W>
+CULM_INLINE bool batch_apart(const ParticleView& p, const PairView& c, Index batch) {
+  const Index k0 = batch * W;
+  if (k0 + W > c.n) return false;
+  bool apart = true;
+  for (int l = 0; l < W; ++l) {
+    const Index m = k0 + l;
+    apart &= (c.touching(m) == 0) & (static_cast<double>(c.gap(m)) > p.moved(c.i(m)) + p.moved(c.j(m)));
+  }
+  return apart;
+}
+
 /// The candidate pairs [m0, m1) (batch_range's batches), in the calling thread. Beds of
 /// spheres, kPairScan at a time: a touching pre-pass, a pair at a time, keeps the pairs
 /// whose spheres overlap and clears the others (as pair_lanes does a pair that is apart:
@@ -197,7 +213,13 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
     // time with the rows, 0.94 of that again with the pair arrays; in capsules-2e4 and the
     // bending sample, whose data the caches hold, the prefetches cost 1-2 %)
     const bool prefetch = p.n >= kPrefetchFrom;
+    // with the build's gaps and the particles' displacements (PairView::gap): a batch of
+    // pairs that were apart at the last step and are apart by the bound now is passed
+    // over, as pair_lanes would store nothing for it
+    // (the final pass keeps the displacements where the list is sparse: load_arrays)
+    const bool bound = c.n > 0 && c.sparse && c.gap.n == c.n && p.moved.n == p.n && p.n > 0;
     for (Index batch = b0; batch < b1; ++batch) {
+      if (bound && batch_apart<W>(p, c, batch)) continue;
       if (prefetch) prefetch_pairs<W>(p, c, batch * W + kPrefetchPairs);
       pair_batch<Laws, W, Capsules>(p, c, tab, dt, batch);
     }

@@ -24,6 +24,10 @@ struct ParticleView {
   Span<int> type, world;
   Span<unsigned char> frozen;  ///< 1: moves with its given v, w; ignores forces
   bool sphere_orientation = true;   ///< false: a sphere's orientation is not integrated (it enters no force)
+  /// Per particle: how far its axis end points have moved from their references (the
+  /// square root of start_lanes' value), written by every start; empty: not kept. With
+  /// PairView::gap it bounds a pair's distance (pair_range).
+  Span<double> moved;
 };
 
 /// Candidate pairs (half list, i < j) with their history and per-pair load buffers.
@@ -37,6 +41,12 @@ struct PairView {
   /// Fewer than half the pairs touched at the last build: the gather looks at the flags
   /// before it reads their loads (kernels/finish.hpp, entry_apart).
   bool sparse = false;
+  /// Per pair: its surface gap at the build, less a margin and rounded down (capsules;
+  /// empty: not known). Its distance now is at least the gap less both particles' `moved`
+  /// (ParticleView): each point of an axis moved at most as far as its farther end, and a
+  /// common shift of the references moves no pair. pair_range passes over a batch whose
+  /// pairs are apart by that bound and were apart at the last step.
+  Span<float> gap;
 };
 
 /// What a particle's load entry is: its pair as first or second, its bond as first or

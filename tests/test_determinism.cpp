@@ -88,13 +88,14 @@ void fill_bed(Simulation& sim, bool bonded) {
 }
 
 State settle(int threads, int steps, int read_every = 1, bool bonded = false, bool sweep = true, int stretches = 0,
-             bool advance = false) {
+             bool advance = false, Index bound_from = Simulation{}.pair_bound_from) {
   const int before = backend::concurrency();
   backend::set_threads(threads);
   Simulation sim;
   fill_bed(sim, bonded);
   sim.sweep = sweep;
   sim.sweep_stretches = stretches;
+  sim.pair_bound_from = bound_from;
   sim.initialize();
   State s;
   s.bonds = sim.bonds.size();
@@ -320,15 +321,20 @@ TEST_CASE("the sweep (pairs, bonds, final pass per block, a stretch a thread) gi
       // threads (on 1 and on 2), with the fused start; and the steps between reads in one
       // advance() call (goes of many steps, ended by the lists' builds, broken bonds and
       // reads)
-      const int combos[8][4] = {{1, 1, 1, 0}, {2, 2, 7, 0}, {2, 13, 1, 0}, {1, 5, 7, 0},
-                                {1, 1, 1000, 1}, {2, 2, 7, 1}, {2, 2, 1000, 1}, {2, 13, 40, 1}};
+      // {.., 1}: with the pair kernel's bound (Simulation::pair_bound_from = 0: the
+      // displacements kept by every start, and the batches apart by the build's gaps passed
+      // over) on this bed of 2520, whose pairs are mostly apart at the first build
+      const int combos[11][5] = {{1, 1, 1, 0, 0}, {2, 2, 7, 0, 0}, {2, 13, 1, 0, 0}, {1, 5, 7, 0, 0},
+                                 {1, 1, 1000, 1, 0}, {2, 2, 7, 1, 0}, {2, 2, 1000, 1, 0}, {2, 13, 40, 1, 0},
+                                 {1, 1, 1, 0, 1}, {2, 2, 7, 1, 1}, {2, 13, 40, 1, 1}};
       for (const auto& combo : combos) {
         const int threads = combo[0], stretches = combo[1], read_every = combo[2];
-        const bool advance = combo[3] != 0;
-        const State a = settle(threads, steps, read_every, bonded, true, stretches, advance);
+        const bool advance = combo[3] != 0, bound = combo[4] != 0;
+        const State a = settle(threads, steps, read_every, bonded, true, stretches, advance,
+                               bound ? 0 : Simulation{}.pair_bound_from);
         INFO((bonded ? "bonded" : "unbonded") << ", " << threads << " thread(s), " << stretches
              << " stretch(es), read every " << read_every << " steps" << (advance ? " in one advance()" : "")
-             << ", lanes " << math::dispatch_lanes());
+             << (bound ? ", the pairs' bound" : "") << ", lanes " << math::dispatch_lanes());
         CHECK(a.rebuilds == ref.rebuilds);
         // the sweep ran, the passes did not
         CHECK(a.sweep_s > 0);

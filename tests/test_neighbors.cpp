@@ -464,15 +464,19 @@ TEST_CASE("load list: pairs as first, as second, then bonds, in order, and the g
     CHECK(std::memcmp(&Tq[k], &Tw, sizeof(Vec3)) == 0);
   }
   // pairs apart (touching 0 after the pair pass) hold zero loads: the gather that passes
-  // over their entries (LoadArrays::skip_apart, from kSkipApartFrom particles on where most
-  // pairs were apart at the build) gives the sums of the one that reads them, bit for bit,
-  // one particle at a time and four at once; with rows that are not zero it leaves exactly
-  // those pairs out, so it does pass over them
+  // over their entries (LoadArrays::skip_apart: where most pairs were apart at the build
+  // and the core keeps the particles' displacements, in a large store) gives the sums of
+  // the one that reads them, bit for bit, one particle at a time and four at once; with rows
+  // that are not zero it leaves exactly those pairs out, so it does pass over them
   std::vector<unsigned char> touching{1, 0, 1, 0};
   c.touching = {touching.data(), 4};
-  CHECK_FALSE(kernels::load_arrays(pv, c, b).skip_apart);   // not sparse, and 4 particles
+  std::vector<double> moved(4, 0.0);
+  kernels::ParticleView large = pv;
+  large.moved = {moved.data(), 4};
+  CHECK_FALSE(kernels::load_arrays(large, c, b).skip_apart);   // not sparse
   c.sparse = true;
-  CHECK_FALSE(kernels::load_arrays(pv, c, b).skip_apart);   // 4 < kSkipApartFrom particles
+  CHECK_FALSE(kernels::load_arrays(pv, c, b).skip_apart);      // no displacements kept
+  CHECK(kernels::load_arrays(large, c, b).skip_apart);
   std::vector<Vec3> zF = pF, zTi = pTi, zTj = pTj;
   for (Index e : {1, 3}) zF[e] = zTi[e] = zTj[e] = Vec3{0, 0, 0};
   kernels::PairView z = c;
