@@ -157,6 +157,7 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
     return slot;
   }
   std::vector<unsigned char> touch(static_cast<std::size_t>(np));
+  touching = 0;
   std::vector<float> gap_e(static_cast<std::size_t>(np));
   const auto segment = [&](Index k) { return kernels::capsule_segment(P.x[k], kernels::particle_axis(P.q[k]), P.hl[k]); };
   for (Index i = 0; i < n; ++i) {
@@ -167,6 +168,7 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
       const kernels::Segment sj = segment(j);
       const double overlap = kernels::segment_contact(si.P, si.d, P.radius[i], sj.P, sj.d, P.radius[j]).overlap;
       touch[e] = overlap > 0;
+      touching += touch[e];
       // the gap less 1e-9 of the radii (the pair kernel's own distance of the same points
       // differs from this one in its last bits), rounded down to a float
       const double g = -overlap - 1e-9 * (P.radius[i] + P.radius[j]);
@@ -175,8 +177,6 @@ std::vector<int> pair_slots(const ParticleStore& P, const std::vector<Index>& of
       gap_e[e] = gf;
     }
   }
-  touching = 0;
-  for (Index e = 0; e < np; ++e) touching += touch[e];
   const Index S = kernels::kSensorBlock;
   for (Index b0 = 0; b0 < n; b0 += S) {
     const Index e0 = off[b0], e1 = off[std::min(n, b0 + S)];

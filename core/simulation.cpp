@@ -329,7 +329,10 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   PhaseClock clock;
   kernels::ParticleView p = particles.view();
   p.sphere_orientation = settings.sphere_orientation;
-  if (particles.size() >= pair_bound_from) p.moved = refs_.moved();
+  // the displacements from the references, in a large store (pair_bound_from); their array
+  // is assigned anew by a build, so taken again after one
+  const auto keep_moved = [&]() { if (particles.size() >= pair_bound_from) p.moved = refs_.moved(); };
+  keep_moved();
   const kernels::Scheme scheme = scheme_of(settings.integrator);
   // the start of this step may have been done by the last step's final pass
   const double maxd2 = ahead_ ? ahead_maxd2_ : kernels::integrate_first(p, refs_.span(), dt_, scheme, &balance_[0]);
@@ -352,7 +355,7 @@ std::int64_t Simulation::advance_some(std::int64_t n, bool read_after, const Ste
   }
   if (build_forced(moved) || (SkinReferences::stretched(maxd2, skin_) && !(shift_lists && shift_references(moved))))
     rebuild_neighbours();
-  if (particles.size() >= pair_bound_from) p.moved = refs_.moved();   // a build assigns them anew
+  keep_moved();
   walls_.upload(geometries, time_);
   phase_.neighbours += clock.lap();
   const kernels::TableView tab = table_view();

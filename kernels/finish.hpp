@@ -49,7 +49,7 @@ CULM_INLINE LoadArrays load_arrays(const ParticleView& p, const PairView& c, con
           {at(c.Ti.ptr, 0), at(c.Tj.ptr, 1), at(b.Ti.ptr, 2), at(b.Tj.ptr, 3)},
           {1.0, -1.0, 1.0, -1.0},
           b.n == 0,
-          c.n > 0 && c.sparse && p.moved.n == p.n && p.n > 0,
+          skips_apart(p, c),
           c.touching.ptr};
 }
 /// A load entry's force and torque (their x, y and z) and the force's sign.

@@ -216,8 +216,7 @@ CULM_INLINE void pair_range(const ParticleView& p, const PairView& c, const Tabl
     // with the build's gaps and the particles' displacements (PairView::gap): a batch of
     // pairs that were apart at the last step and are apart by the bound now is passed
     // over, as pair_lanes would store nothing for it
-    // (the final pass keeps the displacements where the list is sparse: load_arrays)
-    const bool bound = c.n > 0 && c.sparse && c.gap.n == c.n && p.moved.n == p.n && p.n > 0;
+    const bool bound = skips_apart(p, c) && c.gap.n == c.n;
     for (Index batch = b0; batch < b1; ++batch) {
       if (bound && batch_apart<W>(p, c, batch)) continue;
       if (prefetch) prefetch_pairs<W>(p, c, batch * W + kPrefetchPairs);

@@ -49,6 +49,16 @@ struct PairView {
   Span<float> gap;
 };
 
+/// Whether the steps pass over what the pairs that are apart need not cost in a large sparse
+/// packing (Simulation::pair_bound_from): fewer than half the pairs touched at the last build
+/// and the core keeps the particles' displacements. The final pass keeps the displacements at
+/// its fused starts (and skips those pairs' loads: kernels/finish.hpp, entry_apart) where this
+/// holds, and the pair kernel's bound relies on them where it holds (kernels/pairs.hpp,
+/// batch_apart): one condition for both.
+CULM_INLINE bool skips_apart(const ParticleView& p, const PairView& c) {
+  return c.n > 0 && c.sparse && p.n > 0 && p.moved.n == p.n;
+}
+
 /// What a particle's load entry is: its pair as first or second, its bond as first or
 /// second (odd kinds: the particle is second, it takes -F and Tj).
 enum LoadKind : int { kPairFirst = 0, kPairSecond = 1, kBondFirst = 2, kBondSecond = 3 };
