@@ -13,9 +13,12 @@ for f in bin/culm share/culm/tools/plot_calibration.py share/culm/tools/plot_cur
   test -e "$prefix/$f" || { echo "install_check: $f was not installed" >&2; exit 1; }
 done
 cd "$prefix"
-if [ -e lib/libculm_omp_env.so ] && ! ldd bin/culm | grep -q "libculm_omp_env.so => $prefix/bin/../lib/"; then
+# ldd's output taken whole first: piped into grep -q, which stops reading at the match,
+# ldd could be killed by SIGPIPE and, with pipefail, fail the check though the line matched
+libs=$(ldd bin/culm)
+if [ -e lib/libculm_omp_env.so ] && ! grep -q "libculm_omp_env.so => $prefix/bin/../lib/" <<< "$libs"; then
   echo "install_check: the installed culm does not load the installed libculm_omp_env.so:" >&2
-  ldd bin/culm >&2
+  echo "$libs" >&2
   exit 1
 fi
 bin/culm --version
